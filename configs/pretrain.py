@@ -1,0 +1,74 @@
+"""Pretraining recipes of the frozen base policies (behaviour cloning).
+
+The base policies must leave room for online adaptation, as in the paper (its
+Can base policy succeeds about 27%). Targets for the 200-episode evaluation
+(z ~ N(0, I), no injection):
+    Lift 40-70 %,  Can 15-40 %,  Square 10-35 %   (diffusion; flow similar).
+The knobs, in the order to turn them: data quality ("mh": a mixture of
+proficient and sloppy scripted operators, some failing, as robomimic MH),
+the number of demonstrations, whether failed demonstrations are kept, and
+the number of gradient steps. The values below are the starting recipe; the
+success rates they gave are written into each checkpoint's metadata and into
+docs/generator.md by `python -m dlsrl_jax.pretrain`.
+
+Architecture (paper / DLSRL's configs): 4 pre-LN Transformer blocks, width
+128, 4 heads, MLP ratio 4, H = N_a = 4; DDPM with 20 steps (Lift, Can) or 100
+(Square, as DSRL), DDIM K = 8 at sampling; flow matching with Euler K = 10.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+
+@dataclasses.dataclass(frozen=True)
+class PretrainRecipe:
+    """Everything that decides one base policy; every field is a CLI flag too."""
+
+    # Data (dlsrl_jax.data.load_or_collect)
+    episodes: int = 200
+    quality: str = "mh"
+    data_seed: int = 0
+    successful_only: bool = False  # keep failed demos (robomimic MH keeps them)
+    # Optimisation (AdamW, linear warm-up then cosine decay to lr * final_lr_ratio)
+    steps: int = 20_000
+    batch_size: int = 256
+    lr: float = 3e-4
+    final_lr_ratio: float = 0.1
+    warmup_steps: int = 500
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    ema_decay: float = 0.999
+    # Generator
+    num_train_steps: int = 20  # DDPM T (diffusion only)
+    # Evaluation of the frozen policy (z ~ N(0, I), no injection)
+    eval_episodes: int = 200
+    eval_seed: int = 12345
+    seed: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+# Per task: the starting recipe (same for both generators unless overridden).
+RECIPES: dict[str, PretrainRecipe] = {
+    "lift_mjx": PretrainRecipe(episodes=100, steps=10_000, num_train_steps=20),
+    "can_mjx": PretrainRecipe(episodes=200, steps=20_000, num_train_steps=20),
+    "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100),
+}
+
+# A smoke-test budget for CPU: end to end in a few minutes, policies useless.
+SMOKE_OVERRIDES: dict[str, Any] = dict(episodes=8, steps=200, batch_size=64, warmup_steps=20,
+                                       eval_episodes=8)
+
+
+def recipe_for(env_name: str, **overrides) -> PretrainRecipe:
+    """The recipe of `env_name` with `overrides` (ValueError on unknown env or field)."""
+    if env_name not in RECIPES:
+        raise ValueError(f"unknown env {env_name!r}; known envs: {sorted(RECIPES)}")
+    fields = {f.name for f in dataclasses.fields(PretrainRecipe)}
+    unknown = set(overrides) - fields
+    if unknown:
+        raise ValueError(f"unknown recipe fields {sorted(unknown)}; known: {sorted(fields)}")
+    return dataclasses.replace(RECIPES[env_name], **overrides)

@@ -1,0 +1,453 @@
+"""Behaviour cloning of the frozen base policies, and their evaluation.
+
+    python -m dlsrl_jax.pretrain --env=can_mjx --generator=diffusion
+    python -m dlsrl_jax.pretrain --env=all --generator=all        # the six shipped ones
+
+For each (env, generator): load the demonstrations (collected with
+`dlsrl_jax.data.load_or_collect` when the .npz is missing), fit the
+normaliser, train with AdamW (linear warm-up, cosine decay) keeping EMA
+weights, round the EMA weights to bfloat16 (what is stored), evaluate that
+frozen policy (z ~ N(0, I), no injection) on seeded episodes, and write an
+orbax checkpoint whose metadata holds the recipe, the data's provenance and
+the evaluation. A checkpoint of the EMA weights is also written every
+`--save-every` steps and on Ctrl-C (metadata "complete": false), so an
+interrupted run loses nothing.
+
+Runs unchanged on CPU or GPU (JAX picks the backend).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import pathlib
+import sys
+import time
+from typing import Any, NamedTuple
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from tqdm.auto import tqdm
+
+from configs.pretrain import SMOKE_OVERRIDES, PretrainRecipe, recipe_for
+from dlsrl_jax.generator import normalizer
+from dlsrl_jax.generator.checkpoint import ENV_NAMES, POLICIES_DIR, policy_dir, save_policy
+from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, init_policy
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+DEFAULT_DATA_DIR = REPO_ROOT / "data"
+
+
+# ----------------------------------------------------------------------------
+# Data
+# ----------------------------------------------------------------------------
+
+
+def build_chunks(observations: np.ndarray, actions: np.ndarray, episode_ends: np.ndarray,
+                 horizon: int, episode_mask: np.ndarray | None = None):
+    """(o_t, a_{t:t+H}) pairs for every step t of every (kept) episode.
+
+    Chunks never cross an episode boundary: past the episode's last action
+    they repeat it (as Diffusion Policy pads). Returns observations (N,
+    obs_dim) and chunks (N, H, d_a), float32.
+    """
+    observations = np.asarray(observations, np.float32)
+    actions = np.asarray(actions, np.float32)
+    episode_ends = np.asarray(episode_ends, np.int64)
+    if len(episode_ends) == 0 or episode_ends[-1] != len(actions) or len(observations) != len(
+            actions) or np.any(np.diff(episode_ends) <= 0) or episode_ends[0] <= 0:
+        raise ValueError(
+            "Demonstrations are inconsistent: need observations and actions of equal length T "
+            "and strictly increasing episode_ends ending at T; got "
+            f"{observations.shape}, {actions.shape}, episode_ends[-3:]={episode_ends[-3:]}.")
+    starts = np.concatenate([[0], episode_ends[:-1]])
+    if episode_mask is None:
+        episode_mask = np.ones(len(episode_ends), bool)
+    obs_out, idx_out = [], []
+    offsets = np.arange(horizon)
+    for start, end, keep in zip(starts, episode_ends, episode_mask):
+        if not keep:
+            continue
+        t = np.arange(start, end)
+        idx_out.append(np.minimum(t[:, None] + offsets[None, :], end - 1))
+        obs_out.append(observations[start:end])
+    if not obs_out:
+        raise ValueError("No demonstration episodes left to train on (all filtered out).")
+    idx = np.concatenate(idx_out)
+    return np.concatenate(obs_out), actions[idx]
+
+
+def default_data_path(env_name: str, recipe: PretrainRecipe,
+                      data_dir: pathlib.Path = DEFAULT_DATA_DIR) -> pathlib.Path:
+    return data_dir / f"{env_name}_{recipe.quality}_{recipe.episodes}ep_seed{recipe.data_seed}.npz"
+
+
+def load_demonstrations(env_name: str, recipe: PretrainRecipe, path: pathlib.Path) -> dict:
+    """The demonstrations dict of dlsrl_jax.data, collected first if `path` is missing."""
+    from dlsrl_jax import data  # imported late: it pulls in the MJX envs
+
+    return data.load_or_collect(env_name, recipe.episodes, recipe.quality, recipe.data_seed,
+                                str(path))
+
+
+def file_sha256(path: pathlib.Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+# ----------------------------------------------------------------------------
+# Training
+# ----------------------------------------------------------------------------
+
+
+class TrainState(NamedTuple):
+    net_params: Any
+    ema_params: Any
+    opt_state: Any
+    step: jax.Array
+    key: jax.Array
+
+
+def make_optimizer(recipe: PretrainRecipe) -> optax.GradientTransformation:
+    """AdamW with linear warm-up to lr, then cosine decay to lr * final_lr_ratio."""
+    warmup = min(recipe.warmup_steps, max(recipe.steps - 1, 0))
+    schedule = optax.warmup_cosine_decay_schedule(
+        init_value=0.0, peak_value=recipe.lr, warmup_steps=warmup,
+        decay_steps=max(recipe.steps, warmup + 1), end_value=recipe.lr * recipe.final_lr_ratio)
+    return optax.chain(optax.clip_by_global_norm(recipe.grad_clip),
+                       optax.adamw(schedule, weight_decay=recipe.weight_decay))
+
+
+def make_train_fns(policy: FrozenPolicy, recipe: PretrainRecipe, steps_per_call: int):
+    """init_state(key) and train_many(state, obs_n, chunks_n) -> (state, losses).
+
+    `train_many` runs `steps_per_call` AdamW steps in one jitted lax.scan;
+    minibatches are drawn uniformly (with replacement) from the device-resident
+    normalised dataset.
+    """
+    optimizer = make_optimizer(recipe)
+    batch_size = recipe.batch_size
+
+    def init_state(key):
+        net = policy.params["net"]
+        return TrainState(net, net, optimizer.init(net), jnp.zeros((), jnp.int32), key)
+
+    def one_step(state: TrainState, obs_n, chunks_n):
+        key, k_idx, k_loss = jax.random.split(state.key, 3)
+        idx = jax.random.randint(k_idx, (batch_size,), 0, obs_n.shape[0])
+        loss, grads = jax.value_and_grad(policy.loss)(state.net_params, obs_n[idx],
+                                                      chunks_n[idx], k_loss)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.net_params)
+        net = optax.apply_updates(state.net_params, updates)
+        # EMA with warm-up: decay min(ema, (1 + n) / (10 + n)).
+        n = state.step.astype(jnp.float32)
+        decay = jnp.minimum(recipe.ema_decay, (1.0 + n) / (10.0 + n))
+        ema = jax.tree_util.tree_map(lambda e, p: decay * e + (1.0 - decay) * p,
+                                     state.ema_params, net)
+        return TrainState(net, ema, opt_state, state.step + 1, key), loss
+
+    @jax.jit
+    def train_many(state, obs_n, chunks_n):
+        return jax.lax.scan(lambda s, _: one_step(s, obs_n, chunks_n), state, None,
+                            length=steps_per_call)
+
+    return init_state, train_many
+
+
+def bf16_round(tree):
+    """Round float32 params through bfloat16: what a checkpoint stores."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.bfloat16).astype(jnp.float32),
+                                  tree)
+
+
+def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
+                 recipe: PretrainRecipe, key: chex.PRNGKey, *, steps_per_call: int = 100,
+                 on_checkpoint=None, save_every: int = 0, progress: bool = True):
+    """Behaviour-clone `policy` on (obs, chunks) (raw env units). Returns (policy, losses).
+
+    The returned policy holds the EMA weights and the normaliser fitted on
+    the data. `on_checkpoint(policy, steps_done)` is called every
+    `save_every` steps and on KeyboardInterrupt (then re-raised).
+    """
+    if recipe.steps < 1:
+        raise ValueError(f"steps={recipe.steps} must be >= 1.")
+    stats = normalizer.fit_normalizer(obs, chunks.reshape(-1, chunks.shape[-1]))
+    stats = {k: jnp.asarray(v) for k, v in stats.items()}
+    obs_n = normalizer.normalize_obs(stats, jnp.asarray(obs))
+    chunks_n = normalizer.normalize_actions(stats, jnp.asarray(chunks))
+    steps_per_call = max(1, min(steps_per_call, recipe.steps))
+    num_calls = math.ceil(recipe.steps / steps_per_call)
+    init_state, train_many = make_train_fns(policy, recipe, steps_per_call)
+    state = init_state(key)
+
+    def current_policy(s):
+        return dataclasses.replace(policy, params={"net": s.ema_params, "normalizer": stats})
+
+    losses = []
+    bar = tqdm(range(num_calls), desc=f"pretrain {policy.kind}", unit="x%d steps" % steps_per_call,
+               disable=not progress, dynamic_ncols=True)
+    try:
+        for call in bar:
+            state, loss_chunk = train_many(state, obs_n, chunks_n)
+            loss_chunk = np.asarray(loss_chunk)
+            losses.append(loss_chunk)
+            bar.set_postfix(loss=f"{loss_chunk.mean():.4f}")
+            steps_done = (call + 1) * steps_per_call
+            if on_checkpoint is not None and save_every and (
+                    steps_done // save_every > (steps_done - steps_per_call) // save_every):
+                on_checkpoint(current_policy(state), steps_done)
+    except KeyboardInterrupt:
+        if on_checkpoint is not None:
+            on_checkpoint(current_policy(state), int(state.step))
+        raise
+    finally:
+        bar.close()
+    return current_policy(state), np.concatenate(losses)[: recipe.steps]
+
+
+# ----------------------------------------------------------------------------
+# Evaluation
+# ----------------------------------------------------------------------------
+
+
+def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
+    """A jitted fn(params, key) -> (success (B,), episode_length (B,)) for `batch_size` episodes.
+
+    Each chunk: z ~ N(0, I), a = G_phi(o, z) (no injection), all H actions
+    executed, then re-plan. An episode succeeds if any step's success
+    predicate held before the episode ended; its length is the number of
+    control steps until done (success or `max_episode_steps`).
+    """
+    horizon, action_dim = policy.horizon, policy.action_dim
+    num_chunks = math.ceil(env.max_episode_steps / horizon)
+    reset = jax.vmap(env.reset)
+    step = jax.vmap(env.step)
+
+    @jax.jit
+    def evaluate(params, key):
+        k_reset, k_noise = jax.random.split(key)
+        state = reset(jax.random.split(k_reset, batch_size))
+        done = jnp.zeros((batch_size,), bool)
+        success = jnp.zeros((batch_size,), bool)
+        length = jnp.zeros((batch_size,), jnp.int32)
+
+        def chunk_step(carry, chunk_key):
+            state, done, success, length = carry
+            z = jax.random.normal(chunk_key, (batch_size, horizon, action_dim))
+            actions = policy.sample(params, state.obs, z)
+
+            def env_step(carry, action):
+                state, done, success, length = carry
+                state = step(state, action)
+                length = length + (~done).astype(jnp.int32)
+                success = success | ((state.metrics["success"] > 0) & ~done)
+                done = done | (state.done > 0)
+                return (state, done, success, length), None
+
+            carry, _ = jax.lax.scan(env_step, (state, done, success, length),
+                                    jnp.swapaxes(actions, 0, 1))
+            return carry, None
+
+        (_, _, success, length), _ = jax.lax.scan(
+            chunk_step, (state, done, success, length), jax.random.split(k_noise, num_chunks))
+        return success, length
+
+    return evaluate
+
+
+def evaluate_policy(policy: FrozenPolicy, env_name: str, num_episodes: int, seed: int,
+                    batch_size: int = 200, progress: bool = True) -> dict:
+    """Success rate and mean episode length of the frozen policy on seeded episodes."""
+    import envs  # late: MJX is heavy
+
+    if num_episodes < 1:
+        raise ValueError(f"num_episodes={num_episodes} must be >= 1.")
+    env = envs.make(env_name)
+    if env.observation_size != policy.obs_dim:
+        raise ValueError(f"{env_name} observations have {env.observation_size} dims; the policy "
+                         f"expects {policy.obs_dim}.")
+    batch_size = max(1, min(batch_size, num_episodes))
+    num_batches = math.ceil(num_episodes / batch_size)
+    evaluate = make_evaluator(policy, env, batch_size)
+    keys = jax.random.split(jax.random.PRNGKey(seed), num_batches)
+    successes, lengths = [], []
+    t0 = time.time()
+    for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True):
+        success, length = evaluate(policy.params, k)
+        successes.append(np.asarray(success))
+        lengths.append(np.asarray(length))
+    success = np.concatenate(successes)[:num_episodes]
+    length = np.concatenate(lengths)[:num_episodes]
+    return {"episodes": int(num_episodes), "seed": int(seed),
+            "success_rate": float(success.mean()),
+            "mean_episode_length": float(length.mean()),
+            "max_episode_steps": int(env.max_episode_steps),
+            "eval_seconds": round(time.time() - t0, 1)}
+
+
+# ----------------------------------------------------------------------------
+# One (env, generator) run
+# ----------------------------------------------------------------------------
+
+
+def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: pathlib.Path,
+                 data_path: pathlib.Path, eval_batch: int = 200, save_every: int = 5000,
+                 steps_per_call: int = 100, arch: dict | None = None,
+                 progress: bool = True) -> dict:
+    """Train, evaluate and save one base policy; returns its metadata."""
+    demos = load_demonstrations(env_name, recipe, data_path)
+    keep = np.asarray(demos["episode_success"], bool) if recipe.successful_only else None
+    arch = dict(arch or {})
+    horizon = arch.get("horizon", 4)
+    obs, chunks = build_chunks(demos["observations"], demos["actions"], demos["episode_ends"],
+                               horizon, keep)
+    key_init, key_train = jax.random.split(jax.random.PRNGKey(recipe.seed))
+    policy = init_policy(key_init, obs.shape[1], chunks.shape[-1], kind,
+                         num_train_steps=recipe.num_train_steps, **arch)
+    out_dir = policy_dir(env_name, kind, out_root)
+    data_meta = demos.get("metadata", "{}")
+    data_meta = json.loads(str(data_meta)) if isinstance(data_meta, (str, np.ndarray)) else data_meta
+    provenance = {
+        "env": env_name, "generator": kind, "recipe": recipe.to_dict(),
+        "data": {"path": str(data_path), "sha256": file_sha256(data_path),
+                 "episodes": int(len(demos["episode_ends"])),
+                 "successful_episodes": int(np.sum(demos["episode_success"])),
+                 "training_pairs": int(len(obs)), "metadata": data_meta},
+        "versions": {"jax": jax.__version__, "backend": jax.default_backend()},
+        "command": " ".join(["python -m dlsrl_jax.pretrain"] + sys.argv[1:]),
+    }
+
+    def save_partial(p: FrozenPolicy, steps_done: int):
+        meta = dict(provenance, complete=False, steps_done=int(steps_done))
+        save_policy(dataclasses.replace(p, params=bf16_round(p.params), metadata=meta), out_dir)
+
+    t0 = time.time()
+    trained, losses = train_policy(policy, obs, chunks, recipe, key_train,
+                                   steps_per_call=steps_per_call, on_checkpoint=save_partial,
+                                   save_every=save_every, progress=progress)
+    train_seconds = time.time() - t0
+    frozen = dataclasses.replace(trained, params=bf16_round(trained.params))
+    evaluation = evaluate_policy(frozen, env_name, recipe.eval_episodes, recipe.eval_seed,
+                                 eval_batch, progress)
+    window = max(1, min(500, len(losses) // 10))
+    meta = dict(provenance, complete=True, steps_done=int(recipe.steps),
+                train={"seconds": round(train_seconds, 1),
+                       "loss_first": float(losses[:window].mean()),
+                       "loss_last": float(losses[-window:].mean())},
+                eval=evaluation)
+    save_policy(dataclasses.replace(frozen, metadata=meta), out_dir)
+    print(f"[{env_name} {kind}] success {evaluation['success_rate']:.3f} over "
+          f"{evaluation['episodes']} episodes, mean length {evaluation['mean_episode_length']:.1f}"
+          f" / {evaluation['max_episode_steps']}; loss {meta['train']['loss_first']:.4f} -> "
+          f"{meta['train']['loss_last']:.4f}; saved {out_dir}", flush=True)
+    return meta
+
+
+# ----------------------------------------------------------------------------
+# CLI
+# ----------------------------------------------------------------------------
+
+
+def _positive_int(lo: int, hi: int):
+    def parse(s: str) -> int:
+        v = int(s)
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is outside the allowed range [{lo}, {hi}]")
+        return v
+    return parse
+
+
+def _float_in(lo: float, hi: float):
+    def parse(s: str) -> float:
+        v = float(s)
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{v} is outside the allowed range [{lo}, {hi}]")
+        return v
+    return parse
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        prog="python -m dlsrl_jax.pretrain",
+        description="Behaviour-clone, evaluate and save the frozen base policies.")
+    p.add_argument("--env", default="lift_mjx", choices=list(ENV_NAMES) + ["all"],
+                   help="task to pretrain on, or 'all' for the three tasks")
+    p.add_argument("--generator", default="diffusion", choices=list(KINDS) + ["all"],
+                   help="generator kind, or 'all' for both")
+    p.add_argument("--out", default=None,
+                   help="root directory of the checkpoints (<out>/<env>_<generator>/); "
+                        "default: the shipped dlsrl_jax/policies (runs/pretrain_smoke with "
+                        "--smoke, so a smoke run never overwrites shipped policies)")
+    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR),
+                   help="where demonstration .npz files are read from / collected into")
+    p.add_argument("--smoke", action="store_true",
+                   help="tiny CPU budget (8 episodes, 200 steps, 8 eval episodes) to check the "
+                        "pipeline end to end; the policies are useless")
+    p.add_argument("--episodes", type=_positive_int(1, 100_000),
+                   help="number of demonstrations (default: per-task recipe)")
+    p.add_argument("--quality", choices=["clean", "mh"], help="demonstration quality")
+    p.add_argument("--steps", type=_positive_int(1, 10_000_000), help="gradient steps")
+    p.add_argument("--batch-size", type=_positive_int(1, 65_536), help="minibatch size")
+    p.add_argument("--lr", type=_float_in(1e-7, 1.0), help="peak learning rate")
+    p.add_argument("--warmup-steps", type=_positive_int(0, 1_000_000), help="lr warm-up steps")
+    p.add_argument("--ema-decay", type=_float_in(0.0, 0.99999), help="EMA decay")
+    p.add_argument("--num-train-steps", type=int, choices=[20, 100],
+                   help="DDPM steps T (diffusion)")
+    p.add_argument("--successful-only", action=argparse.BooleanOptionalAction, default=None,
+                   help="train on successful demonstrations only")
+    p.add_argument("--eval-episodes", type=_positive_int(1, 100_000),
+                   help="seeded evaluation episodes (default 200)")
+    p.add_argument("--eval-batch", type=_positive_int(1, 16_384), default=200,
+                   help="episodes evaluated in parallel (lower on CPU)")
+    p.add_argument("--seed", type=_positive_int(0, 2**31 - 1), help="training seed")
+    p.add_argument("--save-every", type=_positive_int(0, 10_000_000), default=5000,
+                   help="write an intermediate checkpoint every N steps (0: only at the end)")
+    p.add_argument("--steps-per-call", type=_positive_int(1, 100_000), default=100,
+                   help="gradient steps fused into one jitted call")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> list[dict]:
+    args = parse_args(argv)
+    envs_list = list(ENV_NAMES) if args.env == "all" else [args.env]
+    kinds = list(KINDS) if args.generator == "all" else [args.generator]
+    flag_to_field = {"episodes": "episodes", "quality": "quality", "steps": "steps",
+                     "batch_size": "batch_size", "lr": "lr", "warmup_steps": "warmup_steps",
+                     "ema_decay": "ema_decay", "num_train_steps": "num_train_steps",
+                     "successful_only": "successful_only", "eval_episodes": "eval_episodes",
+                     "seed": "seed"}
+    overrides = dict(SMOKE_OVERRIDES) if args.smoke else {}
+    overrides.update({field: getattr(args, flag) for flag, field in flag_to_field.items()
+                      if getattr(args, flag) is not None})
+    if args.out is None:
+        args.out = str(REPO_ROOT / "runs" / "pretrain_smoke") if args.smoke else str(POLICIES_DIR)
+    print(f"JAX backend: {jax.default_backend()} ({jax.devices()[0].device_kind})", flush=True)
+    results = []
+    for env_name in envs_list:
+        recipe = recipe_for(env_name, **overrides)
+        data_path = default_data_path(env_name, recipe, pathlib.Path(args.data_dir))
+        for kind in kinds:
+            results.append(pretrain_one(env_name, kind, recipe, out_root=pathlib.Path(args.out),
+                                        data_path=data_path, eval_batch=args.eval_batch,
+                                        save_every=args.save_every,
+                                        steps_per_call=args.steps_per_call,
+                                        progress=not args.no_progress))
+    print("\nenv          generator   success  mean_len  loss_last")
+    for m in results:
+        print(f"{m['env']:<12} {m['generator']:<10} {m['eval']['success_rate']:>7.3f} "
+              f"{m['eval']['mean_episode_length']:>9.1f} {m['train']['loss_last']:>10.4f}")
+    return results
+
+
+if __name__ == "__main__":
+    main()
