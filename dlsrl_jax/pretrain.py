@@ -180,7 +180,8 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
     """
     if recipe.steps < 1:
         raise ValueError(f"steps={recipe.steps} must be >= 1.")
-    stats = normalizer.fit_normalizer(obs, chunks.reshape(-1, chunks.shape[-1]))
+    # chunks[:, 0] holds every demonstrated action exactly once (padding repeats one of them).
+    stats = normalizer.fit_normalizer(obs, chunks[:, 0])
     stats = {k: jnp.asarray(v) for k, v in stats.items()}
     obs_n = normalizer.normalize_obs(stats, jnp.asarray(obs))
     chunks_n = normalizer.normalize_actions(stats, jnp.asarray(chunks))

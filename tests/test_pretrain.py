@@ -1,0 +1,88 @@
+"""Pretraining on tiny synthetic demonstrations: chunking, loss decrease, CLI validation."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from configs.pretrain import recipe_for
+from dlsrl_jax import pretrain
+from dlsrl_jax.generator import init_policy, normalizer
+
+OBS_DIM = 4
+SMALL = dict(width=32, num_blocks=2, num_heads=2, mlp_ratio=2, time_embed_dim=16)
+
+
+def synthetic_demos(num_episodes=6, length=25, seed=0):
+    """Episodes whose action is a fixed smooth function of the observation."""
+    rng = np.random.default_rng(seed)
+    w = rng.normal(size=(OBS_DIM, 7))
+    obs, ends = [], []
+    for _ in range(num_episodes):
+        start = rng.uniform(-1, 1, size=OBS_DIM)
+        drift = rng.normal(scale=0.05, size=OBS_DIM)
+        obs.append(start + drift * np.arange(length)[:, None])
+        ends.append(length * (len(ends) + 1))
+    obs = np.concatenate(obs).astype(np.float32)
+    actions = (0.8 * np.tanh(obs @ w)).astype(np.float32)
+    return obs, actions, np.asarray(ends, np.int64)
+
+
+def test_build_chunks_respects_episode_boundaries():
+    obs = np.arange(7, dtype=np.float32)[:, None]
+    actions = np.arange(7, dtype=np.float32)[:, None].repeat(7, axis=1)
+    ends = np.array([3, 7])
+    o, chunks = pretrain.build_chunks(obs, actions, ends, horizon=4)
+    assert o.shape == (7, 1) and chunks.shape == (7, 4, 7)
+    np.testing.assert_array_equal(chunks[0, :, 0], [0, 1, 2, 2])  # padded with the last action
+    np.testing.assert_array_equal(chunks[2, :, 0], [2, 2, 2, 2])
+    np.testing.assert_array_equal(chunks[3, :, 0], [3, 4, 5, 6])  # second episode starts fresh
+    np.testing.assert_array_equal(chunks[5, :, 0], [5, 6, 6, 6])
+    o, chunks = pretrain.build_chunks(obs, actions, ends, 4, episode_mask=np.array([False, True]))
+    np.testing.assert_array_equal(o[:, 0], [3, 4, 5, 6])
+    with pytest.raises(ValueError):
+        pretrain.build_chunks(obs, actions, np.array([3, 6]), 4)  # ends do not cover T
+
+
+@pytest.mark.parametrize("kind", ["diffusion", "flow"])
+def test_tiny_pretraining_lowers_loss_and_fits_actions(kind):
+    obs, actions, ends = synthetic_demos()
+    obs_c, chunks = pretrain.build_chunks(obs, actions, ends, horizon=4)
+    recipe = recipe_for("lift_mjx", steps=300, batch_size=64, warmup_steps=20, lr=1e-3)
+    policy = init_policy(jax.random.PRNGKey(0), OBS_DIM, kind=kind, **SMALL)
+    trained, losses = pretrain.train_policy(policy, obs_c, chunks, recipe, jax.random.PRNGKey(1),
+                                            steps_per_call=100, progress=False)
+    assert losses.shape == (300,) and np.all(np.isfinite(losses))
+    assert losses[-50:].mean() < 0.6 * losses[:20].mean(), (losses[:20].mean(),
+                                                            losses[-50:].mean())
+    # The same loss on a fixed batch and key: EMA weights beat the initial ones.
+    stats = trained.params["normalizer"]
+    obs_n = normalizer.normalize_obs(stats, jnp.asarray(obs_c))
+    chunks_n = normalizer.normalize_actions(stats, jnp.asarray(chunks))
+    key = jax.random.PRNGKey(7)
+    before = float(policy.loss(policy.params["net"], obs_n, chunks_n, key))
+    after = float(trained.loss(trained.params["net"], obs_n, chunks_n, key))
+    assert after < 0.6 * before, (before, after)
+    # Samples from z ~ N(0, I) land closer to the demonstrated chunks than the untrained policy's.
+    z = jax.random.normal(jax.random.PRNGKey(8), chunks.shape)
+    untrained = dataclasses.replace(policy, params={"net": policy.params["net"],
+                                                    "normalizer": stats})
+    err_before = float(jnp.mean(jnp.abs(untrained.sample(untrained.params, obs_c, z) - chunks)))
+    err_after = float(jnp.mean(jnp.abs(trained.sample(trained.params, obs_c, z) - chunks)))
+    assert err_after < 0.7 * err_before, (err_before, err_after)
+
+
+def test_cli_rejects_out_of_range_values(capsys):
+    with pytest.raises(SystemExit):
+        pretrain.parse_args(["--env=lift_mjx", "--steps=0"])
+    assert "outside the allowed range" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        pretrain.parse_args(["--env=pusht"])
+    with pytest.raises(SystemExit):
+        pretrain.parse_args(["--num-train-steps=50"])
+    with pytest.raises(ValueError):
+        recipe_for("lift_mjx", not_a_field=1)
