@@ -1,0 +1,60 @@
+"""Scale presets: `gpu` is paper / DSRL scale, `cpu` is sized for a 2-core laptop.
+
+A preset only fills values the user did not set on the command line. `auto`
+picks `gpu` when `jax.default_backend()` is "gpu"/"cuda"/"rocm" (or "tpu") and
+`cpu` otherwise.
+
+gpu (DSRL / DLSRL published settings, REFERENCE.md s.3-4): 3-layer MLPs of
+width 2048 with LayerNorm + Tanh for actor and critics, batch 256, lr 3e-4,
+50 training envs (DLSRL's Can run), UTD from the task (30 Lift / 20 Can,
+Square), 1501 / 2001 initial random-noise iterations, replay holding every
+transition of the run.
+
+cpu: the costly parts of an update are the two generator decodes (TD target
+a' = G(o', z', delta') and the distillation action a^ = G(o, z^, lambda f^)),
+each K DDIM steps of the 4-block Transformer over the whole minibatch; so the
+CPU preset keeps the minibatch small, the UTD low and the networks narrow,
+and uses few envs so that one iteration (N envs x H MJX steps) stays short.
+"""
+
+from __future__ import annotations
+
+import jax
+
+PRESET_NAMES = ("cpu", "gpu")
+
+# Values are overrides of TrainConfig fields; "task" means: take it from
+# configs/tasks.py for the chosen env.
+PRESETS: dict[str, dict] = {
+    "gpu": dict(
+        hidden_width=2048,
+        hidden_layers=3,
+        mapper_width=256,
+        batch_size=256,
+        num_envs=50,
+        utd="task",
+        initial_random_iterations="task",
+        steps="task",
+        buffer_size=1_000_000,
+        eval_every=50_000,
+        eval_episodes=100,
+    ),
+    "cpu": dict(
+        hidden_width=256,
+        hidden_layers=2,
+        mapper_width=128,
+        batch_size=64,
+        num_envs=16,
+        utd=2,
+        initial_random_iterations=60,
+        steps=80_000,
+        buffer_size=100_000,
+        eval_every=10_000,
+        eval_episodes=100,
+    ),
+}
+
+
+def auto_preset() -> str:
+    """`gpu` on an accelerator backend, `cpu` otherwise."""
+    return "cpu" if jax.default_backend() == "cpu" else "gpu"

@@ -1,0 +1,223 @@
+"""TrainConfig: every setting of an online-adaptation run, resolved and validated.
+
+Resolution order for each field: the command line, else the preset (cpu/gpu,
+configs/presets.py), else the task (configs/tasks.py), else the default below
+(DSRL's / DLSRL's published value where one exists).
+
+Float hyperparameters listed in FLOAT_HPARAMS are not baked into the compiled
+program: they travel as a pytree argument (dlsrl_jax.agent.Hparams), so a sweep
+vmaps over them (`--sweep lambda_inj=0,0.03,0.06,0.09`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+from configs import presets as presets_lib
+from configs import tasks as tasks_lib
+
+ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base")
+GENERATORS = ("diffusion", "flow")
+
+# name -> (allowed closed range, help). These are the sweepable floats.
+FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
+    "lambda_inj": ((0.0, 1.0), "injection strength: delta = lambda_inj * f (Eq. 9); paper best 0.06"),
+    "actor_lr": ((1e-7, 1.0), "Adam learning rate of actor + mapper"),
+    "critic_lr": ((1e-7, 1.0), "Adam learning rate of Q_act and Q_lat"),
+    "alpha_lr": ((1e-7, 1.0), "Adam learning rate of log alpha"),
+    "tau": ((0.0, 1.0), "Polyak rate of the target critics"),
+    "discount": ((0.0, 1.0), "per-step discount gamma; a chunk of k executed steps is discounted gamma^k"),
+    "init_alpha": ((1e-8, 1e3), "initial entropy coefficient alpha"),
+    "target_entropy": ((-1e4, 1e4), "target entropy of the learned noise branch (DSRL: 0)"),
+    "noise_magnitude": ((1e-3, 10.0), "bound of the actor's noise latent: z in [-m, m]^(H x d_a)"),
+    "reward_shift": ((-10.0, 10.0), "added to the env reward per executed step (DSRL: sparse - 1)"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """A fully resolved run configuration (what config.json holds)."""
+
+    env: str = "lift_mjx"
+    algo: str = "dlsrl"
+    generator: str = "diffusion"
+    preset: str = "cpu"
+    seed: int = 0
+    seeds: int = 1
+    steps: int = 80_000  # env (control) steps, initial random rollouts included
+    num_envs: int = 16
+    utd: int = 2  # gradient steps per vectorised chunk step
+    batch_size: int = 64
+    buffer_size: int = 100_000
+    initial_random_iterations: int = 60  # vectorised chunk steps with z ~ N(0, I), no injection
+    hidden_width: int = 256  # actor, Q_act, Q_lat MLP width
+    hidden_layers: int = 2
+    mapper_width: int = 128
+    mapper_shared_tokens: bool = True  # one residual shared by the N_a action tokens (DLSRL config)
+    u_dim: int = 16  # d_u, representation latent
+    critic_ensemble: int = 2
+    inject_blocks: str = "all"  # "all" or comma separated block indices
+    sample_steps: int = 0  # generator K (DDIM / Euler steps); 0 = the policy's own
+    policy_path: str | None = None  # a base-policy checkpoint; None = the shipped one
+    eval_every: int = 10_000  # env steps between evaluations
+    eval_episodes: int = 100
+    out: str | None = None
+    resume: bool = False
+    checkpoints: bool = True
+    sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    # float hyperparameters (FLOAT_HPARAMS); paper / DSRL values
+    lambda_inj: float = 0.06
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 3e-4
+    tau: float = 0.005
+    discount: float = 0.99
+    init_alpha: float = 1.0
+    target_entropy: float = 0.0
+    noise_magnitude: float = 1.0
+    reward_shift: float = -1.0
+
+    # ---- derived quantities (static shapes of the compiled program) ----
+    def chunk_env_steps(self, horizon: int) -> int:
+        """Env steps of one vectorised iteration."""
+        return self.num_envs * horizon
+
+    def iterations_per_interval(self, horizon: int) -> int:
+        """Iterations between two evaluations (eval_every rounded up to whole iterations)."""
+        return max(1, math.ceil(self.eval_every / self.chunk_env_steps(horizon)))
+
+    def num_intervals(self, horizon: int) -> int:
+        """Evaluation intervals of the run (steps rounded up to whole intervals)."""
+        per = self.iterations_per_interval(horizon) * self.chunk_env_steps(horizon)
+        return max(1, math.ceil(self.steps / per))
+
+    def float_hparams(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in FLOAT_HPARAMS}
+
+    def to_json(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["sweep"] = {name: list(vals) for name, vals in self.sweep}
+        return d
+
+    @staticmethod
+    def from_json(d: dict[str, Any]) -> "TrainConfig":
+        d = dict(d)
+        d["sweep"] = tuple((k, tuple(float(x) for x in v)) for k, v in d.get("sweep", {}).items())
+        known = {f.name for f in dataclasses.fields(TrainConfig)}
+        return TrainConfig(**{k: v for k, v in d.items() if k in known})
+
+
+def parse_inject_blocks(spec: str, num_blocks: int | None = None) -> tuple[int, ...] | None:
+    """`all` -> None (every block); `0,2` -> (0, 2). ValueError on anything else."""
+    spec = spec.strip().lower()
+    if spec == "all":
+        return None
+    try:
+        blocks = tuple(sorted({int(s) for s in spec.split(",") if s.strip()}))
+    except ValueError:
+        raise ValueError(f"--inject-blocks={spec!r}: expected 'all' or comma separated block "
+                         "indices such as '0,1,2,3'") from None
+    if not blocks:
+        raise ValueError("--inject-blocks is empty; use 'all' or indices such as '0,3'")
+    if min(blocks) < 0 or (num_blocks is not None and max(blocks) >= num_blocks):
+        raise ValueError(f"--inject-blocks={spec!r}: indices must be in [0, {num_blocks})"
+                         if num_blocks is not None else
+                         f"--inject-blocks={spec!r}: indices must be >= 0")
+    return blocks
+
+
+def parse_sweep(specs: list[str] | tuple[str, ...]) -> tuple[tuple[str, tuple[float, ...]], ...]:
+    """['lambda_inj=0,0.03'] -> (('lambda_inj', (0.0, 0.03)),). Clear errors otherwise."""
+    out = []
+    seen = set()
+    for spec in specs:
+        if "=" not in spec:
+            raise ValueError(f"--sweep {spec!r}: expected NAME=V1,V2,... with NAME one of "
+                             f"{sorted(FLOAT_HPARAMS)}")
+        name, values = spec.split("=", 1)
+        name = name.strip().replace("-", "_")
+        if name not in FLOAT_HPARAMS:
+            raise ValueError(f"--sweep {spec!r}: {name!r} is not a sweepable float hyperparameter; "
+                             f"sweepable: {sorted(FLOAT_HPARAMS)}")
+        if name in seen:
+            raise ValueError(f"--sweep names {name!r} twice")
+        seen.add(name)
+        try:
+            vals = tuple(float(v) for v in values.split(",") if v.strip())
+        except ValueError:
+            raise ValueError(f"--sweep {spec!r}: values must be numbers separated by commas") from None
+        if not vals:
+            raise ValueError(f"--sweep {spec!r}: no values")
+        out.append((name, vals))
+    return tuple(out)
+
+
+def _check_range(name: str, value, lo, hi, what: str = ""):
+    if not (lo <= value <= hi) or (isinstance(value, float) and math.isnan(value)):
+        raise ValueError(f"{name}={value!r} is out of range: allowed [{lo}, {hi}]{what}")
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Raise ValueError naming the bad field and what is allowed; return cfg."""
+    if cfg.env not in tasks_lib.TASKS:
+        raise ValueError(f"unknown env {cfg.env!r}; known envs: {sorted(tasks_lib.TASKS)}")
+    if cfg.algo not in ALGOS:
+        raise ValueError(f"unknown algo {cfg.algo!r}; known algos: {list(ALGOS)}")
+    if cfg.generator not in GENERATORS:
+        raise ValueError(f"unknown generator {cfg.generator!r}; allowed: {list(GENERATORS)}")
+    if cfg.preset not in presets_lib.PRESET_NAMES:
+        raise ValueError(f"unknown preset {cfg.preset!r}; allowed: {list(presets_lib.PRESET_NAMES)} or auto")
+    ints = {
+        "seed": (0, 2**31 - 1), "seeds": (1, 4096), "steps": (1, 10**10), "num_envs": (1, 1 << 16),
+        "utd": (0, 10_000), "batch_size": (1, 1 << 16), "buffer_size": (1, 1 << 26),
+        "initial_random_iterations": (0, 10**8), "hidden_width": (1, 1 << 15),
+        "hidden_layers": (1, 16), "mapper_width": (1, 1 << 15), "u_dim": (1, 4096),
+        "critic_ensemble": (1, 16), "sample_steps": (0, 1000), "eval_every": (1, 10**10), "eval_episodes": (1, 100_000),
+    }
+    for name, (lo, hi) in ints.items():
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ValueError(f"{name}={v!r} must be an integer in [{lo}, {hi}]")
+        _check_range(name, v, lo, hi)
+    for name, ((lo, hi), _) in FLOAT_HPARAMS.items():
+        v = getattr(cfg, name)
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise ValueError(f"{name}={v!r} must be a number in [{lo}, {hi}]")
+        _check_range(name, float(v), lo, hi)
+    for name, vals in cfg.sweep:
+        (lo, hi), _ = FLOAT_HPARAMS[name]
+        for v in vals:
+            _check_range(f"--sweep {name}", v, lo, hi)
+    parse_inject_blocks(cfg.inject_blocks)
+    if cfg.buffer_size < cfg.num_envs:
+        raise ValueError(f"buffer_size={cfg.buffer_size} must hold at least one iteration "
+                         f"(num_envs={cfg.num_envs})")
+    if cfg.algo == "base" and cfg.sweep:
+        raise ValueError("--algo=base evaluates the frozen policy only; --sweep has nothing to sweep")
+    return cfg
+
+
+def resolve(env: str, preset: str = "auto", **overrides) -> TrainConfig:
+    """Build a validated TrainConfig: overrides > preset > task > defaults.
+
+    `overrides` holds only what the user set (None values are ignored).
+    """
+    if env not in tasks_lib.TASKS:
+        raise ValueError(f"unknown env {env!r}; known envs: {sorted(tasks_lib.TASKS)}")
+    if preset == "auto":
+        preset = presets_lib.auto_preset()
+    if preset not in presets_lib.PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; allowed: {list(presets_lib.PRESET_NAMES)} or auto")
+    task = tasks_lib.TASKS[env]
+    values: dict[str, Any] = {"env": env, "preset": preset, "discount": task.discount}
+    for name, v in presets_lib.PRESETS[preset].items():
+        values[name] = getattr(task, name) if v == "task" else v
+    known = {f.name for f in dataclasses.fields(TrainConfig)}
+    for name, v in overrides.items():
+        if name not in known:
+            raise ValueError(f"unknown setting {name!r}; known: {sorted(known)}")
+        if v is not None:
+            values[name] = v
+    return validate(TrainConfig(**values))

@@ -1,0 +1,534 @@
+"""DLSRL agent: dual-latent actor, adapter feature mapper, critics, losses, update step.
+
+Paper symbols (Section III):
+  pi_theta(z, u | o)   dual-latent actor (Eq. 6); `actor_params` = theta
+  A_omega(u) = f       adapter feature mapper (Eq. 7); `mapper_params` = omega
+  G_phi(o, z, delta)   frozen generator (Eq. 8-10); its params are an argument
+                       of every function here and never reach an optimiser
+  Q_act(o, a)          action-space critic, TD on replayed chunks; psi
+  Q_lat(o, z, f)       latent critic, distilled from Q_act (Eq. 10); nu
+
+The family of algorithms is one code path selected by `AgentSpec.algo`:
+  dlsrl      z and u learned; Q_act by TD, Q_lat(o, z, f) distilled.
+  dsrl       DSRL-NA: z learned, no u, no injection; Q_lat(o, z) distilled.
+  dlsrl_rep  u learned, z ~ N(0, I) always; Q_lat(o, z, f) distilled.
+  dsrl_sac   SAC whose action is z: Q_lat(o, z) trained by TD on the stored z
+             (no Q_act, no distillation, no decode in the update).
+  base       nothing learned (evaluation of the frozen policy only).
+
+Choices where the paper is silent (documented in docs/training.md):
+  * Both latents are tanh-squashed Gaussians: z in [-m, m]^(H x d_a) with m
+    the noise magnitude (DSRL-NA bounds the noise to [-1, 1]), u in
+    [-1, 1]^(d_u).
+  * Entropy (Eq. 11) uses log pi^z only. dlsrl_rep has no learned z branch,
+    so there the u branch carries the entropy term (the only learned one).
+  * The mapper is an MLP u -> d_h whose output is one residual shared by the
+    N_a action tokens (DLSRL's public config); its last layer starts with
+    std 1e-3 so that f ~ 0 and the generator starts at the base policy.
+    `mapper_shared_tokens=False` gives one residual per token instead.
+  * Q_lat is an ensemble of 2 heads like Q_act; each head regresses the same
+    distillation target, min over Q_act's heads (conservative, as SAC's
+    target). The actor maximises the min over Q_lat's heads.
+  * Networks: MLPs with LayerNorm + Tanh after every hidden layer (DSRL).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Callable
+
+import chex
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from configs.train import FLOAT_HPARAMS, TrainConfig
+
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+_LOG_2 = math.log(2.0)
+
+
+# ----------------------------------------------------------------------------
+# Static description and float hyperparameters
+# ----------------------------------------------------------------------------
+
+
+@struct.dataclass
+class Hparams:
+    """Float hyperparameters as a pytree (traced, vmappable over a sweep)."""
+
+    lambda_inj: jax.Array
+    actor_lr: jax.Array
+    critic_lr: jax.Array
+    alpha_lr: jax.Array
+    tau: jax.Array
+    discount: jax.Array
+    init_alpha: jax.Array
+    target_entropy: jax.Array
+    noise_magnitude: jax.Array
+    reward_shift: jax.Array
+
+
+assert set(f.name for f in dataclasses.fields(Hparams)) == set(FLOAT_HPARAMS)
+
+
+def hparams_from_dict(values: dict[str, float]) -> Hparams:
+    return Hparams(**{k: jnp.asarray(values[k], jnp.float32) for k in FLOAT_HPARAMS})
+
+
+def stack_hparams(rows: list[dict[str, float]]) -> Hparams:
+    """Hparams with a leading agent axis from one dict per agent."""
+    return Hparams(**{k: jnp.asarray([r[k] for r in rows], jnp.float32) for k in FLOAT_HPARAMS})
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentSpec:
+    """Everything static about an agent: algorithm, shapes, widths (hashable)."""
+
+    algo: str
+    obs_dim: int
+    horizon: int  # H
+    action_dim: int  # d_a
+    num_action_tokens: int  # N_a
+    token_width: int  # d_h
+    u_dim: int = 16
+    hidden_width: int = 256
+    hidden_layers: int = 2
+    mapper_width: int = 128
+    mapper_shared_tokens: bool = True
+    critic_ensemble: int = 2
+    batch_size: int = 64
+
+    @property
+    def learns_z(self) -> bool:
+        return self.algo in ("dlsrl", "dsrl", "dsrl_sac")
+
+    @property
+    def learns_u(self) -> bool:
+        return self.algo in ("dlsrl", "dlsrl_rep")
+
+    @property
+    def has_action_critic(self) -> bool:
+        """Q_act trained by TD and distilled into Q_lat (all but dsrl_sac)."""
+        return self.algo in ("dlsrl", "dsrl", "dlsrl_rep")
+
+    @property
+    def learns(self) -> bool:
+        return self.algo != "base"
+
+    @property
+    def z_shape(self) -> tuple[int, int]:
+        return (self.horizon, self.action_dim)
+
+    @property
+    def z_size(self) -> int:
+        return self.horizon * self.action_dim
+
+    @property
+    def f_size(self) -> int:
+        """Size of the compact adapter feature the mapper outputs."""
+        tokens = 1 if self.mapper_shared_tokens else self.num_action_tokens
+        return tokens * self.token_width
+
+
+def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
+    return AgentSpec(
+        algo=cfg.algo, obs_dim=policy.obs_dim, horizon=policy.horizon,
+        action_dim=policy.action_dim, num_action_tokens=policy.num_action_tokens,
+        token_width=policy.width, u_dim=cfg.u_dim, hidden_width=cfg.hidden_width,
+        hidden_layers=cfg.hidden_layers, mapper_width=cfg.mapper_width,
+        mapper_shared_tokens=cfg.mapper_shared_tokens, critic_ensemble=cfg.critic_ensemble,
+        batch_size=cfg.batch_size)
+
+
+# ----------------------------------------------------------------------------
+# Networks
+# ----------------------------------------------------------------------------
+
+
+class MLP(nn.Module):
+    """Dense -> LayerNorm -> Tanh, `depth` times, then a linear head (DSRL's MLP)."""
+
+    width: int
+    depth: int
+    out_dim: int
+    out_init_std: float | None = None  # None: lecun normal
+
+    @nn.compact
+    def __call__(self, x):
+        for _ in range(self.depth):
+            x = nn.Dense(self.width)(x)
+            x = nn.LayerNorm()(x)
+            x = jnp.tanh(x)
+        if self.out_init_std is None:
+            head = nn.Dense(self.out_dim)
+        else:
+            head = nn.Dense(self.out_dim, kernel_init=nn.initializers.normal(self.out_init_std),
+                            bias_init=nn.initializers.zeros)
+        return head(x)
+
+
+def _actor_net(spec: AgentSpec) -> MLP:
+    out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u)
+    return MLP(spec.hidden_width, spec.hidden_layers, out)
+
+
+def _mapper_net(spec: AgentSpec) -> MLP:
+    # Small init of the last layer: f starts at ~0 (std 1e-3, DLSRL config).
+    return MLP(spec.mapper_width, 2, spec.f_size, out_init_std=1e-3)
+
+
+def _critic_net(spec: AgentSpec) -> MLP:
+    return MLP(spec.hidden_width, spec.hidden_layers, 1)
+
+
+def _latent_critic_in_dim(spec: AgentSpec) -> int:
+    return spec.obs_dim + spec.z_size + (spec.f_size if spec.learns_u else 0)
+
+
+def _action_critic_in_dim(spec: AgentSpec) -> int:
+    return spec.obs_dim + spec.z_size  # a has the shape of z: (H, d_a)
+
+
+def _ensemble_init(net: MLP, key, in_dim: int, n: int):
+    keys = jax.random.split(key, n)
+    return jax.vmap(lambda k: net.init(k, jnp.zeros((1, in_dim))))(keys)
+
+
+def _ensemble_apply(net: MLP, params, x: jax.Array) -> jax.Array:
+    """(E, B) values of an ensemble whose params are stacked on axis 0."""
+    return jax.vmap(lambda p: net.apply(p, x)[..., 0])(params)
+
+
+def q_act_values(spec: AgentSpec, params, obs: jax.Array, actions: jax.Array) -> jax.Array:
+    """Q_act(o, a) for every ensemble member: (E, B)."""
+    b = obs.shape[0]
+    chex.assert_shape(actions, (b,) + spec.z_shape)
+    x = jnp.concatenate([obs, actions.reshape(b, -1)], axis=-1)
+    return _ensemble_apply(_critic_net(spec), params, x)
+
+
+def q_lat_values(spec: AgentSpec, params, obs: jax.Array, z: jax.Array,
+                 f_compact: jax.Array | None) -> jax.Array:
+    """Q_lat(o, z, f) for every ensemble member: (E, B). f_compact is the mapper output."""
+    b = obs.shape[0]
+    chex.assert_shape(z, (b,) + spec.z_shape)
+    parts = [obs, z.reshape(b, -1)]
+    if spec.learns_u:
+        chex.assert_shape(f_compact, (b, spec.f_size))
+        parts.append(f_compact)
+    return _ensemble_apply(_critic_net(spec), params, jnp.concatenate(parts, axis=-1))
+
+
+# ----------------------------------------------------------------------------
+# Dual-latent actor (Eq. 6) and mapper (Eq. 7)
+# ----------------------------------------------------------------------------
+
+
+def _squashed_gaussian(key, mean, log_std, scale, deterministic: bool):
+    """x = scale * tanh(mean + std * eps); returns (x, log density of x) summed over dims."""
+    log_std = jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+    eps = jnp.zeros_like(mean) if deterministic else jax.random.normal(key, mean.shape)
+    pre = mean + jnp.exp(log_std) * eps
+    gauss_logp = -0.5 * jnp.square(eps) - log_std - 0.5 * math.log(2 * math.pi)
+    # log |d tanh(pre)/d pre| = log(1 - tanh^2) = 2 (log 2 - pre - softplus(-2 pre)), stable.
+    log_det = 2.0 * (_LOG_2 - pre - jax.nn.softplus(-2.0 * pre))
+    logp = jnp.sum(gauss_logp - log_det - jnp.log(scale), axis=-1)
+    return scale * jnp.tanh(pre), logp
+
+
+@struct.dataclass
+class Latents:
+    """One draw of the dual latent for a batch.
+
+    z: (B, H, d_a) noise latent (learned or prior); u: (B, d_u) or None;
+    logp_z / logp_u: (B,) log densities of the learned branches (0 when not learned).
+    """
+
+    z: jax.Array
+    u: jax.Array | None
+    logp_z: jax.Array
+    logp_u: jax.Array
+
+    def entropy_logp(self, spec: AgentSpec) -> jax.Array:
+        """log pi of the branch carrying the entropy term (z; u for dlsrl_rep)."""
+        return self.logp_z if spec.learns_z else self.logp_u
+
+
+def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key,
+                  deterministic: bool = False) -> Latents:
+    """(z, u) ~ pi_theta(. | o) (Eq. 6); z ~ N(0, I) where the algorithm does not learn z.
+
+    deterministic=True gives the squashed means (evaluation); a prior z is then
+    still drawn from `key` (DLSRL-Rep and the base policy sample their noise).
+    """
+    b = obs.shape[0]
+    k_z, k_u, k_prior = jax.random.split(key, 3)
+    zero = jnp.zeros((b,), jnp.float32)
+    out = _actor_net(spec).apply(actor_params, obs) if (spec.learns_z or spec.learns_u) else None
+    pos = 0
+    if spec.learns_z:
+        mean, log_std = out[:, :spec.z_size], out[:, spec.z_size:2 * spec.z_size]
+        pos = 2 * spec.z_size
+        z, logp_z = _squashed_gaussian(k_z, mean, log_std, hp.noise_magnitude, deterministic)
+        z = z.reshape((b,) + spec.z_shape)
+    else:
+        z, logp_z = jax.random.normal(k_prior, (b,) + spec.z_shape), zero
+    if spec.learns_u:
+        mean, log_std = out[:, pos:pos + spec.u_dim], out[:, pos + spec.u_dim:pos + 2 * spec.u_dim]
+        u, logp_u = _squashed_gaussian(k_u, mean, log_std, jnp.float32(1.0), deterministic)
+    else:
+        u, logp_u = None, zero
+    return Latents(z=z, u=u, logp_z=logp_z, logp_u=logp_u)
+
+
+def prior_latents(spec: AgentSpec, batch: int, key) -> Latents:
+    """The base policy's latent: z ~ N(0, I), no u (initial random rollouts, base eval)."""
+    zero = jnp.zeros((batch,), jnp.float32)
+    return Latents(z=jax.random.normal(key, (batch,) + spec.z_shape), u=None, logp_z=zero, logp_u=zero)
+
+
+def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
+    """f = A_omega(u) in its compact form (B, f_size) (Eq. 7)."""
+    return _mapper_net(spec).apply(mapper_params, u)
+
+
+def injection_delta(spec: AgentSpec, f_compact: jax.Array, lambda_inj) -> jax.Array:
+    """delta = lambda_inj * f, broadcast to the action tokens: (B, N_a, d_h) (Eq. 9)."""
+    b = f_compact.shape[0]
+    tokens = 1 if spec.mapper_shared_tokens else spec.num_action_tokens
+    f = f_compact.reshape(b, tokens, spec.token_width)
+    f = jnp.broadcast_to(f, (b, spec.num_action_tokens, spec.token_width))
+    return lambda_inj * f
+
+
+def generate_actions(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams,
+                     obs: jax.Array, latents: Latents, inject_mask) -> jax.Array:
+    """a = G_phi(o, z, lambda_inj * A_omega(u)) (Eq. 8); no injection without u.
+
+    The generator's params pass through stop_gradient: phi is frozen, gradients
+    may reach delta (and so omega) but never phi.
+    """
+    frozen = jax.lax.stop_gradient(gen_params)
+    delta = None
+    if latents.u is not None:
+        delta = injection_delta(spec, adapter_features(spec, mapper_params, latents.u), hp.lambda_inj)
+    actions = policy.sample(frozen, obs, latents.z, delta, inject_mask)
+    chex.assert_shape(actions, (obs.shape[0],) + spec.z_shape)
+    return actions
+
+
+# ----------------------------------------------------------------------------
+# Parameters, optimiser states
+# ----------------------------------------------------------------------------
+
+
+@struct.dataclass
+class AgentParams:
+    actor: Any  # theta (None for base)
+    mapper: Any  # omega (None without u)
+    q_act: Any  # psi, ensemble stacked on axis 0 (None for dsrl_sac/base)
+    q_act_target: Any
+    q_lat: Any  # nu, ensemble (TD-trained critic for dsrl_sac)
+    q_lat_target: Any  # only dsrl_sac (None otherwise)
+    log_alpha: jax.Array
+
+
+@struct.dataclass
+class AgentOptStates:
+    actor: Any  # over (theta, omega) jointly
+    q_act: Any
+    q_lat: Any
+    alpha: Any
+
+
+_adam = optax.scale_by_adam()
+
+
+def _adam_step(params, grads, opt_state, lr):
+    """One Adam step with a traced learning rate (so lr can be swept)."""
+    updates, opt_state = _adam.update(grads, opt_state, params)
+    params = jax.tree.map(lambda p, u: p - lr * u, params, updates)
+    return params, opt_state
+
+
+def init_agent(spec: AgentSpec, key, hp: Hparams) -> tuple[AgentParams, AgentOptStates]:
+    """Fresh parameters and optimiser states for one agent."""
+    k_actor, k_mapper, k_qa, k_ql = jax.random.split(key, 4)
+    none = lambda p: None if p is None else _adam.init(p)  # noqa: E731
+    log_alpha = jnp.log(hp.init_alpha).astype(jnp.float32)
+    if not spec.learns:
+        params = AgentParams(None, None, None, None, None, None, log_alpha)
+        return params, AgentOptStates(None, None, None, None)
+    actor = _actor_net(spec).init(k_actor, jnp.zeros((1, spec.obs_dim)))
+    mapper = _mapper_net(spec).init(k_mapper, jnp.zeros((1, spec.u_dim))) if spec.learns_u else None
+    e = spec.critic_ensemble
+    q_act = _ensemble_init(_critic_net(spec), k_qa, _action_critic_in_dim(spec), e) \
+        if spec.has_action_critic else None
+    q_lat = _ensemble_init(_critic_net(spec), k_ql, _latent_critic_in_dim(spec), e)
+    params = AgentParams(actor=actor, mapper=mapper, q_act=q_act, q_act_target=q_act,
+                         q_lat=q_lat, q_lat_target=None if spec.has_action_critic else q_lat,
+                         log_alpha=log_alpha)
+    opt = AgentOptStates(actor=_adam.init((actor, mapper)), q_act=none(q_act), q_lat=_adam.init(q_lat),
+                         alpha=_adam.init(log_alpha))
+    return params, opt
+
+
+# ----------------------------------------------------------------------------
+# Losses (one minibatch each). `batch` is a replay minibatch dict:
+#   obs (B, o), actions (B, H, d_a), reward (B,), next_obs (B, o),
+#   discount_steps (B,) executed steps k, terminal (B,) 1 if the episode
+#   terminated (success) inside the chunk, z (B, H, d_a) for dsrl_sac.
+# ----------------------------------------------------------------------------
+
+
+def td_target(spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, batch, key,
+              inject_mask) -> jax.Array:
+    """y = r + (1 - terminal) gamma^k [min_i Q_targ_i(o', a') - alpha log pi(z' | o')] (sg).
+
+    a' = G(o', z', lambda A(u')) with (z', u') from the *current* actor. Truncation
+    (time limit) is not terminal: it bootstraps. k = executed steps of the chunk.
+    """
+    next_obs = batch["next_obs"]
+    lat = actor_latents(spec, params.actor, hp, next_obs, key)
+    if spec.has_action_critic:
+        next_actions = generate_actions(spec, policy, gen_params, params.mapper, hp, next_obs, lat,
+                                        inject_mask)
+        q_next = q_act_values(spec, params.q_act_target, next_obs, next_actions)
+    else:  # dsrl_sac: the critic's action is the noise itself
+        q_next = q_lat_values(spec, params.q_lat_target, next_obs, lat.z, None)
+    alpha = jnp.exp(params.log_alpha)
+    v_next = jnp.min(q_next, axis=0) - alpha * lat.entropy_logp(spec)
+    bootstrap = (1.0 - batch["terminal"]) * jnp.power(hp.discount, batch["discount_steps"])
+    return jax.lax.stop_gradient(batch["reward"] + bootstrap * v_next)
+
+
+def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax.Array:
+    """TD regression of every ensemble member (sum over members, mean over batch)."""
+    if spec.has_action_critic:
+        q = q_act_values(spec, critic_params, batch["obs"], batch["actions"])
+    else:
+        q = q_lat_values(spec, critic_params, batch["obs"], batch["z"], None)
+    return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1))
+
+
+def distillation_loss(spec: AgentSpec, policy, gen_params, q_lat_params, params: AgentParams,
+                      hp: Hparams, obs: jax.Array, key, inject_mask):
+    """Eq. 10: (Q_lat(o, z^, f^) - sg[Q_act(o, G(o, z^, lambda f^))])^2, grads to nu only.
+
+    z^ ~ N(0, I), u^ ~ pi^u(o), f^ = A(u^) (stop-gradient: only nu is trained here).
+    """
+    b = obs.shape[0]
+    k_z, k_u = jax.random.split(key)
+    z_hat = jax.random.normal(k_z, (b,) + spec.z_shape)
+    u_hat = None
+    f_hat = None
+    if spec.learns_u:
+        u_hat = jax.lax.stop_gradient(actor_latents(spec, params.actor, hp, obs, k_u).u)
+        f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
+    lat = Latents(z=z_hat, u=u_hat, logp_z=jnp.zeros((b,)), logp_u=jnp.zeros((b,)))
+    a_hat = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, obs,
+                             lat, inject_mask)
+    target = jax.lax.stop_gradient(jnp.min(q_act_values(spec, params.q_act, obs, a_hat), axis=0))
+    q = q_lat_values(spec, q_lat_params, obs, z_hat, f_hat)
+    return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1)), jnp.mean(target)
+
+
+def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: Hparams,
+               obs: jax.Array, key):
+    """Eq. 11: alpha log pi^z(z | o) - Q_lat(o, z, f), f = A(u); grads to theta and omega.
+
+    Q_lat's params and alpha are constants here. Returns (loss, entropy-branch log pi).
+    """
+    actor_params, mapper_params = actor_and_mapper
+    lat = actor_latents(spec, actor_params, hp, obs, key)
+    f = adapter_features(spec, mapper_params, lat.u) if spec.learns_u else None
+    q = jnp.min(q_lat_values(spec, jax.lax.stop_gradient(q_lat_params), obs, lat.z, f), axis=0)
+    logp = lat.entropy_logp(spec)
+    alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
+    return jnp.mean(alpha * logp - q), logp
+
+
+def alpha_loss(log_alpha, logp: jax.Array, target_entropy) -> jax.Array:
+    """SAC temperature loss: alpha rises while entropy (-log pi) is below the target."""
+    return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+
+
+def _polyak(target, online, tau):
+    return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
+
+
+# ----------------------------------------------------------------------------
+# One update (Algorithm 1, lines 8-14)
+# ----------------------------------------------------------------------------
+
+METRIC_NAMES = ("critic_loss", "distill_loss", "actor_loss", "alpha", "q_mean", "entropy",
+                "delta_abs")
+
+
+def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
+                hp: Hparams, gen_params, batch: dict, key) -> tuple[AgentParams, AgentOptStates, dict]:
+    """Critic TD step, distillation step (not dsrl_sac), actor + mapper step, alpha step, targets.
+
+    Returns the new params and optimiser states, and scalar metrics.
+    """
+    k_td, k_distill, k_actor = jax.random.split(key, 3)
+    obs = batch["obs"]
+
+    # 1. TD for the critic acting on stored chunks (Q_act; Q_lat(o, z) for dsrl_sac).
+    target = td_target(spec, policy, gen_params, params, hp, batch, k_td, inject_mask)
+    if spec.has_action_critic:
+        c_loss, c_grads = jax.value_and_grad(lambda p: critic_loss(spec, p, batch, target))(params.q_act)
+        q_act, q_act_opt = _adam_step(params.q_act, c_grads, opt.q_act, hp.critic_lr)
+        params = params.replace(q_act=q_act)
+        opt = opt.replace(q_act=q_act_opt)
+        # 2. Distil Q_act into Q_lat (Eq. 10), gradients to nu only.
+        (d_loss, _), d_grads = jax.value_and_grad(
+            lambda p: distillation_loss(spec, policy, gen_params, p, params, hp, obs, k_distill,
+                                        inject_mask), has_aux=True)(params.q_lat)
+        q_lat, q_lat_opt = _adam_step(params.q_lat, d_grads, opt.q_lat, hp.critic_lr)
+    else:
+        c_loss, c_grads = jax.value_and_grad(lambda p: critic_loss(spec, p, batch, target))(params.q_lat)
+        q_lat, q_lat_opt = _adam_step(params.q_lat, c_grads, opt.q_lat, hp.critic_lr)
+        d_loss = jnp.zeros(())
+    params = params.replace(q_lat=q_lat)
+    opt = opt.replace(q_lat=q_lat_opt)
+
+    # 3. Actor + mapper (Eq. 11), resampled latents.
+    (a_loss, logp), a_grads = jax.value_and_grad(
+        lambda am: actor_loss(spec, am, params.q_lat, params.log_alpha, hp, obs, k_actor),
+        has_aux=True)((params.actor, params.mapper))
+    (actor, mapper), actor_opt = _adam_step((params.actor, params.mapper), a_grads, opt.actor,
+                                            hp.actor_lr)
+
+    # 4. Temperature towards the target entropy.
+    al_grad = jax.grad(alpha_loss)(params.log_alpha, logp, hp.target_entropy)
+    log_alpha, alpha_opt = _adam_step(params.log_alpha, al_grad, opt.alpha, hp.alpha_lr)
+
+    # 5. Target networks.
+    params = params.replace(actor=actor, mapper=mapper, log_alpha=log_alpha)
+    if spec.has_action_critic:
+        params = params.replace(q_act_target=_polyak(params.q_act_target, params.q_act, hp.tau))
+    else:
+        params = params.replace(q_lat_target=_polyak(params.q_lat_target, params.q_lat, hp.tau))
+    opt = opt.replace(actor=actor_opt, alpha=alpha_opt)
+
+    delta_abs = jnp.zeros(())
+    if spec.learns_u:
+        u = actor_latents(spec, params.actor, hp, obs, k_actor, deterministic=True).u
+        delta_abs = jnp.mean(jnp.abs(hp.lambda_inj * adapter_features(spec, params.mapper, u)))
+    metrics = dict(critic_loss=c_loss, distill_loss=d_loss, actor_loss=a_loss,
+                   alpha=jnp.exp(params.log_alpha), q_mean=jnp.mean(target),
+                   entropy=-jnp.mean(logp), delta_abs=delta_abs)
+    return params, opt, metrics
+
+
+def metrics_finite(metrics: dict) -> jax.Array:
+    """True when every loss of an update is finite."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in metrics.values()]))
+
+
+UpdateFn = Callable[..., tuple[AgentParams, AgentOptStates, dict]]

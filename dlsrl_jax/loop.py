@@ -1,0 +1,312 @@
+"""The fused training step: collection, replay, K updates, all under one `lax.scan`.
+
+One *iteration* (Algorithm 1, lines 4-16) for every agent:
+  1. the actor samples (z, u) for the N training envs (z ~ N(0, I) and no
+     injection while the initial random-noise rollouts last);
+  2. the frozen generator decodes one action chunk per env;
+  3. the envs execute the H actions (`lax.scan` over the chunk). A
+     sub-episode that ends mid-chunk stops accruing reward and its state is
+     frozen for the rest of the chunk;
+  4. the chunk transitions go into the device-resident replay buffer;
+  5. envs that are done are reset with a *fresh* key (brax's AutoResetWrapper
+     would restore the same initial state every time);
+  6. K = UTD updates (critic TD, distillation, actor + mapper, alpha) under
+     `lax.scan`, skipped (by `lax.cond` on an unbatched predicate) during the
+     initial random rollouts.
+
+An *interval* is `lax.scan` over `iterations_per_interval` iterations; it is
+one jitted program, the only thing the host calls during training, so the
+host is reached only between evaluations.
+
+Every agent's state carries a leading agent axis A (a single run is A = 1),
+and the per-agent work is `jax.vmap`ped inside the scan body: sweeps over
+seeds and float hyperparameters are one compiled program, and the leading
+axis is what a device mesh can shard later. The generator's params are a
+shared argument (vmapped with in_axes=None), never part of the state.
+
+Rewards (DSRL): per executed step `env reward + reward_shift` (sparse 1 on
+success, shift -1: every step costs -1 until success), summed over the chunk.
+The chunk's discount is gamma^k with k the executed steps; `terminal` (no
+bootstrap) is set only when the episode terminated by success, while time-limit
+truncation bootstraps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from configs.train import TrainConfig, parse_inject_blocks
+from dlsrl_jax import agent as agent_lib
+from dlsrl_jax import replay as replay_lib
+from dlsrl_jax.agent import AgentSpec, Hparams
+
+
+@struct.dataclass
+class TrainState:
+    """Everything one agent's training needs, as a single pytree."""
+
+    params: agent_lib.AgentParams
+    opt: agent_lib.AgentOptStates
+    buffer: replay_lib.ReplayBuffer
+    env_state: Any  # brax State batched over the N training envs
+    key: jax.Array
+    eval_key: jax.Array  # fixed: every evaluation uses the same seeded episodes
+    iteration: jax.Array  # int32, vectorised chunk steps done
+    env_steps: jax.Array  # int32, N * H per iteration
+    updates: jax.Array  # int32, gradient steps done
+    nonfinite_iteration: jax.Array  # int32, first iteration with a non-finite loss, -1 if none
+
+
+def tree_where(cond: jax.Array, on_true, on_false):
+    """Per-leading-index select between two pytrees of batched arrays."""
+    def pick(a, b):
+        c = jnp.reshape(cond, cond.shape + (1,) * (a.ndim - cond.ndim))
+        return jnp.where(c, a, b)
+    return jax.tree.map(pick, on_true, on_false)
+
+
+# ----------------------------------------------------------------------------
+# Chunk execution and reset (batched over envs)
+# ----------------------------------------------------------------------------
+
+
+def execute_chunk(env, env_state, actions: jax.Array, alive: jax.Array, reward_shift):
+    """Run the H actions of each env's chunk; stop accruing once an env is done.
+
+    env_state: batched brax State (N,); actions (N, H, d_a); alive (N,) float,
+    1 where the env's episode is running. Returns (final state, dict of (N,)
+    arrays: reward (sum of reward + shift over executed steps), steps (executed
+    steps k), success (1 if any executed step succeeded), done, truncated).
+    """
+    n = actions.shape[0]
+    step = jax.vmap(env.step)
+
+    def body(carry, action):
+        state, alive, reward, steps, success = carry
+        new = step(state, action)
+        reward = reward + alive * (new.reward + reward_shift)
+        steps = steps + alive
+        success = jnp.maximum(success, alive * new.metrics["success"])
+        state = tree_where(alive > 0, new, state)  # a finished sub-episode is frozen
+        alive = alive * (1.0 - new.done)
+        return (state, alive, reward, steps, success), None
+
+    zeros = jnp.zeros((n,), jnp.float32)
+    carry = (env_state, alive.astype(jnp.float32), zeros, zeros, zeros)
+    (state, alive_out, reward, steps, success), _ = jax.lax.scan(body, carry,
+                                                                 jnp.swapaxes(actions, 0, 1))
+    done = state.done
+    truncated = done * state.info["truncation"]
+    return state, dict(reward=reward, steps=steps, success=success, done=done, truncated=truncated)
+
+
+def reset_done(env, env_state, key):
+    """Replace every done env by a fresh reset drawn from its own new key."""
+    n = env_state.done.shape[0]
+    fresh = jax.vmap(env.reset)(jax.random.split(key, n))
+    return tree_where(env_state.done > 0, fresh, env_state)
+
+
+# ----------------------------------------------------------------------------
+# The programs
+# ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Programs:
+    """The jitted functions of a run, all over a leading agent axis."""
+
+    spec: AgentSpec
+    iterations_per_interval: int
+    warmup_iterations: int
+    env_steps_per_iteration: int
+    init: Any  # (keys (A, 2), hp[A]) -> TrainState[A]
+    train_interval: Any  # (state[A], hp[A], gen_params) -> (state[A], metrics[A])
+    evaluate: Any  # (state[A], hp[A], gen_params) -> {success_rate, episode_length}[A]
+    evaluate_base: Any  # same, frozen policy: z ~ N(0, I), no injection
+
+
+def build_programs(cfg: TrainConfig, env, policy) -> Programs:
+    """Compile-ready functions for `cfg` on `env` with the frozen `policy`."""
+    spec = agent_lib.spec_from_config(cfg, policy)
+    if env.observation_size != policy.obs_dim:
+        raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim "
+                         f"{policy.obs_dim}")
+    if env.action_size != policy.action_dim:
+        raise ValueError(f"env action_size {env.action_size} != generator action_dim {policy.action_dim}")
+    blocks = parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
+    inject_mask = None if blocks is None else jnp.asarray(
+        [1.0 if i in blocks else 0.0 for i in range(policy.num_blocks)], jnp.float32)
+    n_envs = cfg.num_envs
+    horizon = policy.horizon
+    iters = cfg.iterations_per_interval(horizon)
+    warmup = cfg.initial_random_iterations
+    utd = cfg.utd
+    capacity = replay_lib.round_capacity(cfg.buffer_size, n_envs)
+    max_eval_chunks = math.ceil(env.max_episode_steps / horizon)
+    n_eval = cfg.eval_episodes
+
+    def example_row():
+        row = dict(obs=jnp.zeros((spec.obs_dim,)), actions=jnp.zeros(spec.z_shape),
+                   reward=jnp.zeros(()), next_obs=jnp.zeros((spec.obs_dim,)),
+                   discount_steps=jnp.zeros(()), terminal=jnp.zeros(()))
+        if not spec.has_action_critic:
+            row["z"] = jnp.zeros(spec.z_shape)
+        return row
+
+    # ---- init -------------------------------------------------------------
+    def init_one(key, hp: Hparams) -> TrainState:
+        k_agent, k_env, k_eval, k_run = jax.random.split(key, 4)
+        params, opt = agent_lib.init_agent(spec, k_agent, hp)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n_envs))
+        i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+        return TrainState(params=params, opt=opt, buffer=replay_lib.init_buffer(capacity, example_row()),
+                          env_state=env_state, key=k_run, eval_key=k_eval, iteration=i32(0),
+                          env_steps=i32(0), updates=i32(0), nonfinite_iteration=i32(-1))
+
+    # ---- collection: steps 1-5 of an iteration, one agent -------------------
+    def collect_one(state: TrainState, hp: Hparams, gen_params, use_prior):
+        key, k_lat, k_prior, k_reset = jax.random.split(state.key, 4)
+        obs = state.env_state.obs
+        prior = agent_lib.prior_latents(spec, n_envs, k_prior)
+        lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k_lat)
+        z = jnp.where(use_prior, prior.z, lat.z)
+        delta = None
+        if spec.learns_u:
+            f = agent_lib.adapter_features(spec, state.params.mapper, lat.u)
+            delta = jnp.where(use_prior, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj))
+        actions = policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
+        alive = 1.0 - state.env_state.done
+        env_state, chunk = execute_chunk(env, state.env_state, actions, alive, hp.reward_shift)
+        row = dict(obs=obs, actions=actions, reward=chunk["reward"], next_obs=env_state.obs,
+                   discount_steps=chunk["steps"], terminal=chunk["done"] * (1.0 - chunk["truncated"]))
+        if not spec.has_action_critic:
+            row["z"] = z
+        buffer = replay_lib.add_rows(state.buffer, row)
+        finished = chunk["done"]
+        env_state = reset_done(env, env_state, k_reset)
+        state = state.replace(buffer=buffer, env_state=env_state, key=key,
+                              iteration=state.iteration + 1,
+                              env_steps=state.env_steps + n_envs * horizon)
+        stats = dict(episodes=jnp.sum(finished), successes=jnp.sum(finished * chunk["success"]))
+        return state, stats
+
+    # ---- K updates: step 6, one agent ---------------------------------------
+    def updates_one(state: TrainState, hp: Hparams, gen_params):
+        def one(carry, _):
+            params, opt, key = carry
+            key, k_batch, k_update = jax.random.split(key, 3)
+            batch = replay_lib.sample_rows(state.buffer, k_batch, spec.batch_size)
+            params, opt, m = agent_lib.update_step(spec, policy, inject_mask, params, opt, hp,
+                                                   gen_params, batch, k_update)
+            m["finite"] = agent_lib.metrics_finite(m).astype(jnp.float32)
+            return (params, opt, key), m
+
+        key, k_upd = jax.random.split(state.key)
+        (params, opt, _), ms = jax.lax.scan(one, (state.params, state.opt, k_upd), None, length=utd)
+        finite = jnp.all(ms.pop("finite") > 0)
+        first_bad = jnp.where((state.nonfinite_iteration < 0) & ~finite, state.iteration,
+                              state.nonfinite_iteration)
+        state = state.replace(params=params, opt=opt, key=key, updates=state.updates + utd,
+                              nonfinite_iteration=first_bad)
+        return state, jax.tree.map(jnp.mean, ms)
+
+    def zero_update_metrics(num_agents):
+        return {k: jnp.zeros((num_agents,)) for k in agent_lib.METRIC_NAMES}
+
+    # ---- an interval --------------------------------------------------------
+    def train_interval(states: TrainState, hp: Hparams, gen_params):
+        num_agents = states.iteration.shape[0]
+
+        def body(states, _):
+            # Unbatched: every agent of a sweep is at the same iteration.
+            use_prior = states.iteration[0] < warmup
+            states, stats = jax.vmap(collect_one, in_axes=(0, 0, None, None))(
+                states, hp, gen_params, use_prior)
+            if utd > 0:
+                states, upd = jax.lax.cond(
+                    use_prior,
+                    lambda s: (s, zero_update_metrics(num_agents)),
+                    lambda s: jax.vmap(updates_one, in_axes=(0, 0, None))(s, hp, gen_params),
+                    states)
+            else:
+                upd = zero_update_metrics(num_agents)
+            updated = jnp.broadcast_to(~use_prior & (utd > 0), (num_agents,)).astype(jnp.float32)
+            return states, (stats, upd, updated)
+
+        states, (stats, upd, updated) = jax.lax.scan(body, states, None, length=iters)
+        n_updated = jnp.sum(updated, axis=0)
+        metrics = {k: jnp.sum(v * updated, axis=0) / jnp.maximum(n_updated, 1.0) for k, v in upd.items()}
+        episodes = jnp.sum(stats["episodes"], axis=0)
+        metrics["train_episodes"] = episodes
+        metrics["train_success_rate"] = jnp.sum(stats["successes"], axis=0) / jnp.maximum(episodes, 1.0)
+        metrics["updated_iterations"] = n_updated
+        return states, metrics
+
+    # ---- evaluation ---------------------------------------------------------
+    def evaluate_one(state: TrainState, hp: Hparams, gen_params, base: bool):
+        k_reset, k_lat = jax.random.split(state.eval_key)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_reset, n_eval))
+        zeros = jnp.zeros((n_eval,), jnp.float32)
+
+        def cond(carry):
+            _, alive, _, _, t, _ = carry
+            return jnp.any(alive > 0) & (t < max_eval_chunks)
+
+        def body(carry):
+            env_state, alive, success, length, t, key = carry
+            key, k = jax.random.split(key)
+            obs = env_state.obs
+            if base:
+                lat = agent_lib.prior_latents(spec, n_eval, k)
+            else:
+                lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k, deterministic=True)
+            actions = agent_lib.generate_actions(spec, policy, gen_params, state.params.mapper, hp, obs,
+                                                 lat, inject_mask)
+            env_state, chunk = execute_chunk(env, env_state, actions, alive, hp.reward_shift)
+            success = jnp.maximum(success, chunk["success"])
+            length = length + chunk["steps"]
+            alive = alive * (1.0 - chunk["done"])
+            return env_state, alive, success, length, t + 1, key
+
+        carry = (env_state, jnp.ones((n_eval,), jnp.float32), zeros, zeros, jnp.int32(0), k_lat)
+        _, _, success, length, _, _ = jax.lax.while_loop(cond, body, carry)
+        return dict(success_rate=jnp.mean(success), episode_length=jnp.mean(length))
+
+    def evaluate(states, hp, gen_params):
+        return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base=not spec.learns))(states, hp)
+
+    def evaluate_base(states, hp, gen_params):
+        return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base=True))(states, hp)
+
+    return Programs(
+        spec=spec, iterations_per_interval=iters, warmup_iterations=warmup,
+        env_steps_per_iteration=n_envs * horizon,
+        init=jax.jit(jax.vmap(init_one)),
+        train_interval=jax.jit(train_interval, donate_argnums=(0,)),
+        evaluate=jax.jit(evaluate),
+        evaluate_base=jax.jit(evaluate_base),
+    )
+
+
+def agent_keys(seeds: list[int]) -> jax.Array:
+    """One root key per agent, from its integer seed (stacked: (A, key))."""
+    return jnp.stack([jax.random.PRNGKey(s) for s in seeds])
+
+
+def num_agents(states: TrainState) -> int:
+    return int(states.iteration.shape[0])
+
+
+def slice_agent(tree, i: int):
+    """The i-th agent's slice of a stacked pytree."""
+    return jax.tree.map(lambda x: x[i], tree)
+
+

@@ -1,0 +1,89 @@
+"""Plots of a run and of a sweep, drawn from metrics.jsonl rows.
+
+success.png: evaluation success rate vs env steps, with the frozen base
+policy's success (the first row, env_steps 0) as a horizontal dashed line,
+like the paper's Figs. 3-6. The sweep plot shows, per hyperparameter setting,
+the mean over seeds with a +-1 std band.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _curve(rows: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    steps = np.asarray([r["env_steps"] for r in rows], np.float64)
+    success = np.asarray([r["success_rate"] for r in rows], np.float64)
+    return steps, success
+
+
+def base_success(rows: list[dict]) -> float | None:
+    """The frozen base policy's success (the row marked `base`, else the first row)."""
+    for r in rows:
+        if r.get("policy") == "base":
+            return float(r["success_rate"])
+    return float(rows[0]["success_rate"]) if rows else None
+
+
+def plot_success(rows: list[dict], path: str | pathlib.Path, title: str = "") -> pathlib.Path:
+    """success.png of one run."""
+    path = pathlib.Path(path)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if rows:
+        steps, success = _curve(rows)
+        ax.plot(steps, 100 * success, marker="o", ms=3, label=rows[-1].get("algo", "agent"))
+        base = base_success(rows)
+        if base is not None:
+            ax.axhline(100 * base, ls="--", color="gray", label="base policy")
+    _finish(ax, title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def aggregate(runs: list[list[dict]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean and std of success over runs at the env steps all of them reached."""
+    n = min(len(r) for r in runs)
+    steps = np.asarray([r["env_steps"] for r in runs[0][:n]], np.float64)
+    success = np.asarray([[row["success_rate"] for row in r[:n]] for r in runs], np.float64)
+    return steps, success.mean(axis=0), success.std(axis=0)
+
+
+def plot_sweep(groups: dict[str, list[list[dict]]], path: str | pathlib.Path,
+               title: str = "") -> pathlib.Path:
+    """Aggregate plot: one mean +- std curve per setting (label -> runs over seeds)."""
+    path = pathlib.Path(path)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    bases = []
+    for label, runs in groups.items():
+        runs = [r for r in runs if r]
+        if not runs:
+            continue
+        steps, mean, std = aggregate(runs)
+        line, = ax.plot(steps, 100 * mean, label=f"{label} (n={len(runs)})")
+        ax.fill_between(steps, 100 * (mean - std), 100 * (mean + std), color=line.get_color(), alpha=0.2)
+        bases.extend(base_success(r) for r in runs)
+    if bases:
+        ax.axhline(100 * float(np.mean(bases)), ls="--", color="gray", label="base policy")
+    _finish(ax, title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _finish(ax, title: str) -> None:
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend(loc="lower right", fontsize=8)

@@ -1,0 +1,181 @@
+"""Online adaptation of a frozen generative base policy with DLSRL (or DSRL, ...).
+
+    python train.py --env=lift_mjx
+    python train.py --env=can_mjx --algo=dsrl --preset=gpu
+    python train.py --env=can_mjx --sweep lambda_inj=0,0.03,0.06,0.09 --seeds=3
+
+Every flag is validated (and the base policy loaded) before anything is
+compiled; see docs/training.md for what a run writes and how it is built.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+import sys
+
+from configs import presets as presets_lib
+from configs import tasks as tasks_lib
+from configs import train as config_lib
+
+
+def _preset_default(field: str) -> str:
+    vals = []
+    for name, preset in presets_lib.PRESETS.items():
+        v = preset.get(field)
+        vals.append(f"{name}: {'per task' if v == 'task' else v}")
+    return "default from --preset (" + ", ".join(vals) + ")"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = config_lib.TrainConfig()
+    hp = config_lib.FLOAT_HPARAMS
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Per-task defaults (discount, UTD, initial random iterations, steps at gpu scale): "
+               + "; ".join(f"{k}: gamma={t.discount}, utd={t.utd}, init={t.initial_random_iterations}, "
+                           f"steps={t.steps}" for k, t in tasks_lib.TASKS.items()))
+    a = p.add_argument
+    a("--env", default="lift_mjx", help=f"task, one of {sorted(tasks_lib.TASKS)} (default: %(default)s)")
+    a("--algo", default="dlsrl", help=f"one of {list(config_lib.ALGOS)}: dlsrl (z and u), dsrl (DSRL-NA, "
+      "z only), dlsrl_rep (u only, z ~ N(0,I)), dsrl_sac (SAC on z), base (evaluate the frozen "
+      "policy) (default: %(default)s)")
+    a("--generator", default="diffusion", help=f"base policy kind, one of {list(config_lib.GENERATORS)} "
+      "(default: %(default)s)")
+    a("--preset", default="auto", help="scale preset: cpu, gpu or auto (gpu on an accelerator, "
+      "else cpu) (default: %(default)s)")
+    a("--seed", type=int, default=d.seed, help="first seed, >= 0 (default: %(default)s)")
+    a("--seeds", type=int, default=d.seeds, help="number of seeds (consecutive from --seed), each "
+      "a vmapped agent of the same program, in [1, 4096] (default: %(default)s)")
+    a("--steps", type=int, help="env (control) steps per agent, initial random rollouts included; "
+      "rounded up to whole evaluation intervals; " + _preset_default("steps"))
+    a("--num-envs", type=int, help="training envs per agent; " + _preset_default("num_envs"))
+    a("--utd", type=int, help="gradient updates per vectorised chunk step (>= 0); "
+      + _preset_default("utd"))
+    a("--batch-size", type=int, help="minibatch size; " + _preset_default("batch_size"))
+    a("--buffer-size", type=int, help="replay capacity in chunk transitions; "
+      + _preset_default("buffer_size"))
+    a("--initial-random-iterations", type=int, help="vectorised chunk steps with z ~ N(0,I) and no "
+      "injection before updates start; " + _preset_default("initial_random_iterations"))
+    a("--hidden-width", type=int, help="width of actor and critic MLPs; " + _preset_default("hidden_width"))
+    a("--hidden-layers", type=int, help="hidden layers of actor and critic MLPs; "
+      + _preset_default("hidden_layers"))
+    a("--u-dim", type=int, default=d.u_dim, help="dimension d_u of the representation latent "
+      "(default: %(default)s)")
+    for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
+                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift"):
+        (lo, hi), text = hp[name]
+        default = "per task" if name == "discount" else getattr(d, name)
+        a("--" + name.replace("_", "-"), type=float,
+          help=f"{text}; in [{lo}, {hi}] (default: {default})")
+    a("--inject-blocks", default=d.inject_blocks, help="Transformer blocks after which delta is "
+      "added: 'all' or indices like '0,2' (default: %(default)s)")
+    a("--sample-steps", type=int, default=d.sample_steps, help="generator sampling steps K (DDIM / "
+      "Euler); 0 keeps the base policy's own (default: %(default)s)")
+    a("--policy-path", default=None, help="load the base policy from this checkpoint directory "
+      "instead of the shipped dlsrl_jax/policies/<env>_<generator>")
+    a("--eval-every", type=int, help="env steps between evaluations (rounded up to whole "
+      "iterations); " + _preset_default("eval_every"))
+    a("--eval-episodes", type=int, help="seeded evaluation episodes, in a separate env batch; "
+      + _preset_default("eval_episodes"))
+    a("--sweep", action="append", default=[], metavar="NAME=V1,V2,...",
+      help="vmap a grid over float hyperparameters (repeatable): one of "
+           f"{sorted(hp)}; e.g. --sweep lambda_inj=0,0.03,0.06,0.09")
+    a("--out", default=None, help="run folder (default: runs/<env>-<algo>-<generator>-seed<seed>, "
+      "with -2, -3, ... appended when it exists)")
+    a("--resume", action="store_true", help="continue the run in --out (or the newest default "
+      "folder) from its latest checkpoint")
+    a("--no-checkpoints", action="store_true", help="write no orbax checkpoints")
+    a("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
+    overrides = dict(
+        algo=args.algo, generator=args.generator, seed=args.seed, seeds=args.seeds, steps=args.steps,
+        num_envs=args.num_envs, utd=args.utd, batch_size=args.batch_size, buffer_size=args.buffer_size,
+        initial_random_iterations=args.initial_random_iterations, hidden_width=args.hidden_width,
+        hidden_layers=args.hidden_layers, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
+        sample_steps=args.sample_steps, policy_path=args.policy_path, eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes, resume=args.resume, checkpoints=not args.no_checkpoints,
+        sweep=config_lib.parse_sweep(args.sweep))
+    for name in config_lib.FLOAT_HPARAMS:
+        overrides[name] = getattr(args, name, None)
+    return config_lib.resolve(args.env, args.preset, **overrides)
+
+
+def default_out(cfg: config_lib.TrainConfig) -> pathlib.Path:
+    base = f"runs/{cfg.env}-{cfg.algo}-{cfg.generator}-seed{cfg.seed}"
+    if cfg.sweep or cfg.seeds > 1:
+        base += "-sweep"
+    candidates = [pathlib.Path(base)] + [pathlib.Path(f"{base}-{i}") for i in range(2, 1000)]
+    existing = [c for c in candidates if c.exists()]
+    if cfg.resume:
+        if not existing:
+            raise ValueError(f"--resume: no run folder {base} to resume; pass --out")
+        return existing[-1]
+    return next(c for c in candidates if not c.exists())
+
+
+def load_base_policy(cfg: config_lib.TrainConfig):
+    """The frozen generator; the generator's own clear error when its checkpoint is missing."""
+    from dlsrl_jax import generator
+
+    if cfg.policy_path:
+        policy = generator.load_policy(cfg.policy_path)
+    else:
+        policy = generator.load(cfg.env, cfg.generator)
+    if policy.kind != cfg.generator:
+        raise ValueError(f"the base policy at {cfg.policy_path} is a {policy.kind} policy, but "
+                         f"--generator={cfg.generator}")
+    if cfg.sample_steps:
+        policy = policy.with_sample_steps(cfg.sample_steps)
+    return policy
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        out = pathlib.Path(args.out) if args.out else default_out(cfg)
+        cfg = dataclasses.replace(cfg, out=str(out))
+    except ValueError as err:
+        parser.error(str(err))
+
+    from dlsrl_jax import generator
+
+    try:
+        policy = load_base_policy(cfg)
+        config_lib.parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
+    except (generator.CheckpointError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    import envs
+
+    try:
+        env = envs.make(cfg.env)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+
+    from dlsrl_jax import sweep
+
+    try:
+        result = sweep.run_training(cfg, env, policy, out, progress=not args.no_progress)
+    except (FileExistsError, ValueError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    for a in result.agents:
+        rows = result.rows[a.name]
+        base, final = rows[0]["success_rate"], rows[-1]["success_rate"]
+        best = max(r["success_rate"] for r in rows)
+        print(f"{a.name}: base {100 * base:.0f}% -> final {100 * final:.0f}% (best {100 * best:.0f}%), "
+              f"{rows[-1]['env_steps']} env steps, {result.wall_time:.0f} s -> {a.directory}")
+    print(f"throughput: {result.env_steps_per_second:.0f} env steps/s (all agents, incl. evaluation)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
