@@ -42,6 +42,11 @@ class PretrainRecipe:
     ema_decay: float = 0.999
     # Generator
     num_train_steps: int = 20  # DDPM T (diffusion only)
+    # Training length by target: every `probe_every` steps the EMA policy is evaluated on
+    # `eval_episodes` episodes (seed eval_seed + 1); training stops once the success rate is
+    # inside `target_success`, and the probed policy nearest the band is kept. 0 disables.
+    probe_every: int = 2_000
+    target_success: tuple[float, float] = (0.40, 0.70)
     # Evaluation of the frozen policy (z ~ N(0, I), no injection)
     eval_episodes: int = 200
     eval_seed: int = 12345
@@ -53,14 +58,17 @@ class PretrainRecipe:
 
 # Per task: the starting recipe (same for both generators unless overridden).
 RECIPES: dict[str, PretrainRecipe] = {
-    "lift_mjx": PretrainRecipe(episodes=100, steps=10_000, num_train_steps=20),
-    "can_mjx": PretrainRecipe(episodes=200, steps=20_000, num_train_steps=20),
-    "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100),
+    "lift_mjx": PretrainRecipe(episodes=100, steps=10_000, num_train_steps=20,
+                               target_success=(0.40, 0.70)),
+    "can_mjx": PretrainRecipe(episodes=200, steps=20_000, num_train_steps=20,
+                              target_success=(0.15, 0.40)),
+    "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100,
+                                 target_success=(0.10, 0.35)),
 }
 
 # A smoke-test budget for CPU: end to end in a few minutes, policies useless.
 SMOKE_OVERRIDES: dict[str, Any] = dict(episodes=8, steps=200, batch_size=64, warmup_steps=20,
-                                       eval_episodes=8)
+                                       eval_episodes=8, probe_every=100)
 
 
 def recipe_for(env_name: str, **overrides) -> PretrainRecipe:
@@ -71,4 +79,10 @@ def recipe_for(env_name: str, **overrides) -> PretrainRecipe:
     unknown = set(overrides) - fields
     if unknown:
         raise ValueError(f"unknown recipe fields {sorted(unknown)}; known: {sorted(fields)}")
-    return dataclasses.replace(RECIPES[env_name], **overrides)
+    if "target_success" in overrides:
+        overrides["target_success"] = tuple(overrides["target_success"])
+    recipe = dataclasses.replace(RECIPES[env_name], **overrides)
+    lo, hi = recipe.target_success
+    if not 0.0 <= lo <= hi <= 1.0:
+        raise ValueError(f"target_success={recipe.target_success} must satisfy 0 <= lo <= hi <= 1.")
+    return recipe

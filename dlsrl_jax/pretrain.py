@@ -171,12 +171,15 @@ def bf16_round(tree):
 
 def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
                  recipe: PretrainRecipe, key: chex.PRNGKey, *, steps_per_call: int = 100,
-                 on_checkpoint=None, save_every: int = 0, progress: bool = True):
+                 on_checkpoint=None, save_every: int = 0, on_probe=None, probe_every: int = 0,
+                 progress: bool = True):
     """Behaviour-clone `policy` on (obs, chunks) (raw env units). Returns (policy, losses).
 
     The returned policy holds the EMA weights and the normaliser fitted on
     the data. `on_checkpoint(policy, steps_done)` is called every
-    `save_every` steps and on KeyboardInterrupt (then re-raised).
+    `save_every` steps and on KeyboardInterrupt (then re-raised);
+    `on_probe(policy, steps_done) -> stop` every `probe_every` steps, and
+    training ends early when it returns True.
     """
     if recipe.steps < 1:
         raise ValueError(f"steps={recipe.steps} must be >= 1.")
@@ -193,6 +196,9 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
     def current_policy(s):
         return dataclasses.replace(policy, params={"net": s.ema_params, "normalizer": stats})
 
+    def crossed(every, steps_done):
+        return every and steps_done // every > (steps_done - steps_per_call) // every
+
     losses = []
     bar = tqdm(range(num_calls), desc=f"pretrain {policy.kind}", unit="x%d steps" % steps_per_call,
                disable=not progress, dynamic_ncols=True)
@@ -203,9 +209,11 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
             losses.append(loss_chunk)
             bar.set_postfix(loss=f"{loss_chunk.mean():.4f}")
             steps_done = (call + 1) * steps_per_call
-            if on_checkpoint is not None and save_every and (
-                    steps_done // save_every > (steps_done - steps_per_call) // save_every):
+            if on_checkpoint is not None and crossed(save_every, steps_done):
                 on_checkpoint(current_policy(state), steps_done)
+            if on_probe is not None and crossed(probe_every, steps_done) and call + 1 < num_calls:
+                if on_probe(current_policy(state), steps_done):
+                    break
     except KeyboardInterrupt:
         if on_checkpoint is not None:
             on_checkpoint(current_policy(state), int(state.step))
@@ -265,9 +273,13 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
     return evaluate
 
 
-def evaluate_policy(policy: FrozenPolicy, env_name: str, num_episodes: int, seed: int,
-                    batch_size: int = 200, progress: bool = True) -> dict:
-    """Success rate and mean episode length of the frozen policy on seeded episodes."""
+def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
+                      batch_size: int = 200, progress: bool = True):
+    """fn(params, seed) -> {success_rate, mean_episode_length, ...} over `num_episodes`.
+
+    Compiled once (params are an argument), so probes during training and the
+    final evaluation reuse the same program.
+    """
     import envs  # late: MJX is heavy
 
     if num_episodes < 1:
@@ -279,20 +291,39 @@ def evaluate_policy(policy: FrozenPolicy, env_name: str, num_episodes: int, seed
     batch_size = max(1, min(batch_size, num_episodes))
     num_batches = math.ceil(num_episodes / batch_size)
     evaluate = make_evaluator(policy, env, batch_size)
-    keys = jax.random.split(jax.random.PRNGKey(seed), num_batches)
-    successes, lengths = [], []
-    t0 = time.time()
-    for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True):
-        success, length = evaluate(policy.params, k)
-        successes.append(np.asarray(success))
-        lengths.append(np.asarray(length))
-    success = np.concatenate(successes)[:num_episodes]
-    length = np.concatenate(lengths)[:num_episodes]
-    return {"episodes": int(num_episodes), "seed": int(seed),
-            "success_rate": float(success.mean()),
-            "mean_episode_length": float(length.mean()),
-            "max_episode_steps": int(env.max_episode_steps),
-            "eval_seconds": round(time.time() - t0, 1)}
+
+    def run(params, seed: int) -> dict:
+        keys = jax.random.split(jax.random.PRNGKey(seed), num_batches)
+        successes, lengths = [], []
+        t0 = time.time()
+        for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True,
+                      leave=False):
+            success, length = evaluate(params, k)
+            successes.append(np.asarray(success))
+            lengths.append(np.asarray(length))
+        success = np.concatenate(successes)[:num_episodes]
+        length = np.concatenate(lengths)[:num_episodes]
+        return {"episodes": int(num_episodes), "seed": int(seed),
+                "success_rate": float(success.mean()),
+                "mean_episode_length": float(length.mean()),
+                "max_episode_steps": int(env.max_episode_steps),
+                "eval_seconds": round(time.time() - t0, 1)}
+
+    return run
+
+
+def evaluate_policy(policy: FrozenPolicy, env_name: str, num_episodes: int, seed: int,
+                    batch_size: int = 200, progress: bool = True) -> dict:
+    """Success rate and mean episode length of the frozen policy on seeded episodes."""
+    return episode_evaluator(policy, env_name, num_episodes, batch_size, progress)(
+        policy.params, seed)
+
+
+def band_distance(success: float, band: tuple[float, float]) -> tuple[float, float]:
+    """Sort key of a probe: distance to the target band, then to its centre."""
+    lo, hi = band
+    outside = max(lo - success, success - hi, 0.0)
+    return outside, abs(success - (lo + hi) / 2)
 
 
 # ----------------------------------------------------------------------------
@@ -331,22 +362,50 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
         meta = dict(provenance, complete=False, steps_done=int(steps_done))
         save_policy(dataclasses.replace(p, params=bf16_round(p.params), metadata=meta), out_dir)
 
+    # Probes: the EMA policy (as stored, bf16) every probe_every steps on episodes of another
+    # seed than the final evaluation's; training stops once a probe lands in the target band,
+    # and the probed policy nearest the band is kept (the final policy is a candidate too).
+    evaluate = episode_evaluator(policy, env_name, recipe.eval_episodes, eval_batch, progress)
+    band = tuple(recipe.target_success)
+    probes: list[dict] = []
+    candidates: list[tuple[dict, FrozenPolicy]] = []
+
+    def probe(p: FrozenPolicy, steps_done: int) -> bool:
+        frozen_p = dataclasses.replace(p, params=bf16_round(p.params))
+        result = evaluate(frozen_p.params, recipe.eval_seed + 1)
+        result["steps"] = int(steps_done)
+        probes.append(result)
+        candidates.append((result, frozen_p))
+        tqdm.write(f"[{env_name} {kind}] probe at {steps_done} steps: success "
+                   f"{result['success_rate']:.3f} (target band {band})")
+        return band[0] <= result["success_rate"] <= band[1]
+
     t0 = time.time()
     trained, losses = train_policy(policy, obs, chunks, recipe, key_train,
                                    steps_per_call=steps_per_call, on_checkpoint=save_partial,
-                                   save_every=save_every, progress=progress)
+                                   save_every=save_every, on_probe=probe,
+                                   probe_every=recipe.probe_every, progress=progress)
     train_seconds = time.time() - t0
+    steps_trained = len(losses)
     frozen = dataclasses.replace(trained, params=bf16_round(trained.params))
-    evaluation = evaluate_policy(frozen, env_name, recipe.eval_episodes, recipe.eval_seed,
-                                 eval_batch, progress)
+    chosen_steps = steps_trained
+    if recipe.probe_every:
+        if not probes or probes[-1]["steps"] != steps_trained:  # the last one not probed yet
+            probe(trained, steps_trained)
+        best, frozen = min(candidates, key=lambda c: band_distance(c[0]["success_rate"], band))
+        chosen_steps = best["steps"]
+    evaluation = evaluate(frozen.params, recipe.eval_seed)
     window = max(1, min(500, len(losses) // 10))
-    meta = dict(provenance, complete=True, steps_done=int(recipe.steps),
-                train={"seconds": round(train_seconds, 1),
+    meta = dict(provenance, complete=True, steps_done=int(chosen_steps),
+                probes=probes,
+                train={"seconds": round(train_seconds, 1), "steps_trained": int(steps_trained),
+                       "steps_of_kept_policy": int(chosen_steps),
                        "loss_first": float(losses[:window].mean()),
                        "loss_last": float(losses[-window:].mean())},
                 eval=evaluation)
     save_policy(dataclasses.replace(frozen, metadata=meta), out_dir)
-    print(f"[{env_name} {kind}] success {evaluation['success_rate']:.3f} over "
+    print(f"[{env_name} {kind}] kept the policy after {chosen_steps} steps: success "
+          f"{evaluation['success_rate']:.3f} over "
           f"{evaluation['episodes']} episodes, mean length {evaluation['mean_episode_length']:.1f}"
           f" / {evaluation['max_episode_steps']}; loss {meta['train']['loss_first']:.4f} -> "
           f"{meta['train']['loss_last']:.4f}; saved {out_dir}", flush=True)
@@ -405,6 +464,11 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="DDPM steps T (diffusion)")
     p.add_argument("--successful-only", action=argparse.BooleanOptionalAction, default=None,
                    help="train on successful demonstrations only")
+    p.add_argument("--probe-every", type=_positive_int(0, 10_000_000),
+                   help="evaluate every N steps and stop once success is inside the target band "
+                        "(0: off; default: per-task recipe)")
+    p.add_argument("--target-success", type=_float_in(0.0, 1.0), nargs=2, metavar=("LO", "HI"),
+                   help="target band of the base policy's success rate (default: per-task recipe)")
     p.add_argument("--eval-episodes", type=_positive_int(1, 100_000),
                    help="seeded evaluation episodes (default 200)")
     p.add_argument("--eval-batch", type=_positive_int(1, 16_384), default=200,
@@ -426,6 +490,7 @@ def main(argv=None) -> list[dict]:
                      "batch_size": "batch_size", "lr": "lr", "warmup_steps": "warmup_steps",
                      "ema_decay": "ema_decay", "num_train_steps": "num_train_steps",
                      "successful_only": "successful_only", "eval_episodes": "eval_episodes",
+                     "probe_every": "probe_every", "target_success": "target_success",
                      "seed": "seed"}
     overrides = dict(SMOKE_OVERRIDES) if args.smoke else {}
     overrides.update({field: getattr(args, flag) for flag, field in flag_to_field.items()
