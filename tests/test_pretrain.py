@@ -86,3 +86,24 @@ def test_cli_rejects_out_of_range_values(capsys):
         pretrain.parse_args(["--num-train-steps=50"])
     with pytest.raises(ValueError):
         recipe_for("lift_mjx", not_a_field=1)
+
+
+def test_probe_stops_training_and_band_ranking():
+    obs, actions, ends = synthetic_demos(num_episodes=2, length=10)
+    obs_c, chunks = pretrain.build_chunks(obs, actions, ends, horizon=4)
+    recipe = recipe_for("lift_mjx", steps=200, batch_size=8, warmup_steps=5)
+    policy = init_policy(jax.random.PRNGKey(0), OBS_DIM, kind="flow", **SMALL)
+    calls = []
+
+    def on_probe(p, steps_done):
+        calls.append(steps_done)
+        return steps_done >= 100  # "inside the band" at the second probe
+
+    _, losses = pretrain.train_policy(policy, obs_c, chunks, recipe, jax.random.PRNGKey(1),
+                                      steps_per_call=50, on_probe=on_probe, probe_every=50,
+                                      progress=False)
+    assert calls == [50, 100] and losses.shape == (100,)
+    band = (0.15, 0.40)
+    ranked = sorted([0.05, 0.30, 0.45, 0.20, 0.90],
+                    key=lambda s: pretrain.band_distance(s, band))
+    assert ranked[:2] == [0.30, 0.20] and ranked[-1] == 0.90
