@@ -42,10 +42,12 @@ class PretrainRecipe:
     ema_decay: float = 0.999
     # Generator
     num_train_steps: int = 20  # DDPM T (diffusion only)
-    # Training length by target: every `probe_every` steps the EMA policy is evaluated on
+    # Training length by target: after probe_first, 2 probe_first, 4 probe_first, ... steps
+    # (up to probe_every) and then every `probe_every` steps the EMA policy is evaluated on
     # `eval_episodes` episodes (seed eval_seed + 1); training stops once the success rate is
     # inside `target_success`, and the probed policy nearest the band is kept. 0 disables.
     probe_every: int = 2_000
+    probe_first: int = 250
     target_success: tuple[float, float] = (0.40, 0.70)
     # Evaluation of the frozen policy (z ~ N(0, I), no injection)
     eval_episodes: int = 200
@@ -68,7 +70,8 @@ RECIPES: dict[str, PretrainRecipe] = {
 
 # A smoke-test budget for CPU: end to end in a few minutes, policies useless.
 SMOKE_OVERRIDES: dict[str, Any] = dict(episodes=8, steps=200, batch_size=64, warmup_steps=20,
-                                       eval_episodes=8, probe_every=100)
+                                       eval_episodes=8, probe_every=100,
+                                       probe_first=0)
 
 
 def recipe_for(env_name: str, **overrides) -> PretrainRecipe:

@@ -171,15 +171,15 @@ def bf16_round(tree):
 
 def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
                  recipe: PretrainRecipe, key: chex.PRNGKey, *, steps_per_call: int = 100,
-                 on_checkpoint=None, save_every: int = 0, on_probe=None, probe_every: int = 0,
-                 progress: bool = True):
+                 on_checkpoint=None, save_every: int = 0, on_probe=None,
+                 probe_steps=(), progress: bool = True):
     """Behaviour-clone `policy` on (obs, chunks) (raw env units). Returns (policy, losses).
 
     The returned policy holds the EMA weights and the normaliser fitted on
     the data. `on_checkpoint(policy, steps_done)` is called every
     `save_every` steps and on KeyboardInterrupt (then re-raised);
-    `on_probe(policy, steps_done) -> stop` every `probe_every` steps, and
-    training ends early when it returns True.
+    `on_probe(policy, steps_done) -> stop` after each call that passes one of
+    `probe_steps`, and training ends early when it returns True.
     """
     if recipe.steps < 1:
         raise ValueError(f"steps={recipe.steps} must be >= 1.")
@@ -211,7 +211,8 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
             steps_done = (call + 1) * steps_per_call
             if on_checkpoint is not None and crossed(save_every, steps_done):
                 on_checkpoint(current_policy(state), steps_done)
-            if on_probe is not None and crossed(probe_every, steps_done) and call + 1 < num_calls:
+            passed_probe = any(steps_done - steps_per_call < p <= steps_done for p in probe_steps)
+            if on_probe is not None and passed_probe and call + 1 < num_calls:
                 if on_probe(current_policy(state), steps_done):
                     break
     except KeyboardInterrupt:
@@ -319,6 +320,22 @@ def evaluate_policy(policy: FrozenPolicy, env_name: str, num_episodes: int, seed
         policy.params, seed)
 
 
+def probe_schedule(recipe: PretrainRecipe) -> list[int]:
+    """Steps after which to probe: probe_first, doubling up to probe_every, then every probe_every.
+
+    Early probes are dense because an easy task (Lift) can pass its whole
+    target band within a few hundred steps.
+    """
+    if recipe.probe_every <= 0:
+        return []
+    steps = set(range(recipe.probe_every, recipe.steps, recipe.probe_every))
+    first = recipe.probe_first
+    while 0 < first < min(recipe.probe_every, recipe.steps):
+        steps.add(first)
+        first *= 2
+    return sorted(steps)
+
+
 def band_distance(success: float, band: tuple[float, float]) -> tuple[float, float]:
     """Sort key of a probe: distance to the target band, then to its centre."""
     lo, hi = band
@@ -384,7 +401,7 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
     trained, losses = train_policy(policy, obs, chunks, recipe, key_train,
                                    steps_per_call=steps_per_call, on_checkpoint=save_partial,
                                    save_every=save_every, on_probe=probe,
-                                   probe_every=recipe.probe_every, progress=progress)
+                                   probe_steps=probe_schedule(recipe), progress=progress)
     train_seconds = time.time() - t0
     steps_trained = len(losses)
     frozen = dataclasses.replace(trained, params=bf16_round(trained.params))
@@ -467,6 +484,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--probe-every", type=_positive_int(0, 10_000_000),
                    help="evaluate every N steps and stop once success is inside the target band "
                         "(0: off; default: per-task recipe)")
+    p.add_argument("--probe-first", type=_positive_int(0, 10_000_000),
+                   help="first probe step, doubled up to --probe-every (0: regular probes only)")
     p.add_argument("--target-success", type=_float_in(0.0, 1.0), nargs=2, metavar=("LO", "HI"),
                    help="target band of the base policy's success rate (default: per-task recipe)")
     p.add_argument("--eval-episodes", type=_positive_int(1, 100_000),
@@ -490,7 +509,8 @@ def main(argv=None) -> list[dict]:
                      "batch_size": "batch_size", "lr": "lr", "warmup_steps": "warmup_steps",
                      "ema_decay": "ema_decay", "num_train_steps": "num_train_steps",
                      "successful_only": "successful_only", "eval_episodes": "eval_episodes",
-                     "probe_every": "probe_every", "target_success": "target_success",
+                     "probe_every": "probe_every", "probe_first": "probe_first",
+                     "target_success": "target_success",
                      "seed": "seed"}
     overrides = dict(SMOKE_OVERRIDES) if args.smoke else {}
     overrides.update({field: getattr(args, flag) for flag, field in flag_to_field.items()

@@ -100,9 +100,14 @@ def test_probe_stops_training_and_band_ranking():
         return steps_done >= 100  # "inside the band" at the second probe
 
     _, losses = pretrain.train_policy(policy, obs_c, chunks, recipe, jax.random.PRNGKey(1),
-                                      steps_per_call=50, on_probe=on_probe, probe_every=50,
+                                      steps_per_call=50, on_probe=on_probe,
+                                      probe_steps=[50, 100, 150],
                                       progress=False)
     assert calls == [50, 100] and losses.shape == (100,)
+    schedule = pretrain.probe_schedule(recipe_for("lift_mjx", steps=9000, probe_every=2000,
+                                                  probe_first=250))
+    assert schedule == [250, 500, 1000, 2000, 4000, 6000, 8000]
+    assert pretrain.probe_schedule(recipe_for("lift_mjx", probe_every=0)) == []
     band = (0.15, 0.40)
     ranked = sorted([0.05, 0.30, 0.45, 0.20, 0.90],
                     key=lambda s: pretrain.band_distance(s, band))
