@@ -385,25 +385,34 @@ def init_agent(spec: AgentSpec, key, hp: Hparams) -> tuple[AgentParams, AgentOpt
 # ----------------------------------------------------------------------------
 
 
-def td_target(spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, batch, key,
-              inject_mask) -> jax.Array:
+def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat_next: Latents,
+                   next_actions: jax.Array | None) -> jax.Array:
     """y = r + (1 - terminal) gamma^k [min_i Q_targ_i(o', a') - alpha log pi(z' | o')] (sg).
 
-    a' = G(o', z', lambda A(u')) with (z', u') from the *current* actor. Truncation
+    a' = G(o', z', lambda A(u')) with (z', u') = lat_next from the *current* actor
+    (decoded by the caller, batched with the distillation decode). Truncation
     (time limit) is not terminal: it bootstraps. k = executed steps of the chunk.
     """
     next_obs = batch["next_obs"]
-    lat = actor_latents(spec, params.actor, hp, next_obs, key)
     if spec.has_action_critic:
-        next_actions = generate_actions(spec, policy, gen_params, params.mapper, hp, next_obs, lat,
-                                        inject_mask)
         q_next = q_act_values(spec, params.q_act_target, next_obs, next_actions)
     else:  # dsrl_sac: the critic's action is the noise itself
-        q_next = q_lat_values(spec, params.q_lat_target, next_obs, lat.z, None)
+        q_next = q_lat_values(spec, params.q_lat_target, next_obs, lat_next.z, None)
     alpha = jnp.exp(params.log_alpha)
-    v_next = jnp.min(q_next, axis=0) - alpha * lat.entropy_logp(spec)
+    v_next = jnp.min(q_next, axis=0) - alpha * lat_next.entropy_logp(spec)
     bootstrap = (1.0 - batch["terminal"]) * jnp.power(hp.discount, batch["discount_steps"])
     return jax.lax.stop_gradient(batch["reward"] + bootstrap * v_next)
+
+
+def td_target(spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, batch, key,
+              inject_mask) -> jax.Array:
+    """td_target_from with its own decode of a' (the update batches this decode)."""
+    lat = actor_latents(spec, params.actor, hp, batch["next_obs"], key)
+    next_actions = None
+    if spec.has_action_critic:
+        next_actions = generate_actions(spec, policy, gen_params, params.mapper, hp, batch["next_obs"],
+                                        lat, inject_mask)
+    return td_target_from(spec, params, hp, batch, lat, next_actions)
 
 
 def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax.Array:
@@ -415,26 +424,54 @@ def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax
     return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1))
 
 
-def distillation_loss(spec: AgentSpec, policy, gen_params, q_lat_params, params: AgentParams,
-                      hp: Hparams, obs: jax.Array, key, inject_mask):
-    """Eq. 10: (Q_lat(o, z^, f^) - sg[Q_act(o, G(o, z^, lambda f^))])^2, grads to nu only.
-
-    z^ ~ N(0, I), u^ ~ pi^u(o), f^ = A(u^) (stop-gradient: only nu is trained here).
-    """
+def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array,
+                         key) -> tuple[Latents, jax.Array | None]:
+    """Eq. 10's inputs: z^ ~ N(0, I), u^ ~ pi^u(o), f^ = A(u^), all stop-gradient."""
     b = obs.shape[0]
     k_z, k_u = jax.random.split(key)
     z_hat = jax.random.normal(k_z, (b,) + spec.z_shape)
-    u_hat = None
-    f_hat = None
+    u_hat = f_hat = None
     if spec.learns_u:
         u_hat = jax.lax.stop_gradient(actor_latents(spec, params.actor, hp, obs, k_u).u)
         f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
-    lat = Latents(z=z_hat, u=u_hat, logp_z=jnp.zeros((b,)), logp_u=jnp.zeros((b,)))
+    zero = jnp.zeros((b,))
+    return Latents(z=z_hat, u=u_hat, logp_z=zero, logp_u=zero), f_hat
+
+
+def distillation_loss_from(spec: AgentSpec, q_lat_params, q_act_params, obs: jax.Array, lat: Latents,
+                           f_hat: jax.Array | None, a_hat: jax.Array):
+    """(Q_lat(o, z^, f^) - sg[min_i Q_act_i(o, a^)])^2, a^ = G(o, z^, lambda f^) decoded by the caller.
+
+    Returns (loss summed over Q_lat heads, mean target).
+    """
+    target = jax.lax.stop_gradient(jnp.min(q_act_values(spec, q_act_params, obs, a_hat), axis=0))
+    q = q_lat_values(spec, q_lat_params, obs, lat.z, f_hat)
+    return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1)), jnp.mean(target)
+
+
+def distillation_loss(spec: AgentSpec, policy, gen_params, q_lat_params, params: AgentParams,
+                      hp: Hparams, obs: jax.Array, key, inject_mask):
+    """Eq. 10 end to end (own decode): gradients reach nu only."""
+    lat, f_hat = distillation_latents(spec, params, hp, obs, key)
     a_hat = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, obs,
                              lat, inject_mask)
-    target = jax.lax.stop_gradient(jnp.min(q_act_values(spec, params.q_act, obs, a_hat), axis=0))
-    q = q_lat_values(spec, q_lat_params, obs, z_hat, f_hat)
-    return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1)), jnp.mean(target)
+    return distillation_loss_from(spec, q_lat_params, params.q_act, obs, lat, f_hat, a_hat)
+
+
+def joint_decode(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams, obs_a, lat_a: Latents,
+                 obs_b, lat_b: Latents, inject_mask) -> tuple[jax.Array, jax.Array]:
+    """Decode two batches in one generator call (the TD target's a' and distillation's a^).
+
+    Both use the mapper of the current step; concatenating them halves the
+    number of (small, on CPU overhead-bound) generator calls per update.
+    """
+    n = obs_a.shape[0]
+    cat = lambda x, y: None if x is None else jnp.concatenate([x, y], axis=0)  # noqa: E731
+    lat = Latents(z=cat(lat_a.z, lat_b.z), u=cat(lat_a.u, lat_b.u), logp_z=cat(lat_a.logp_z, lat_b.logp_z),
+                  logp_u=cat(lat_a.logp_u, lat_b.logp_u))
+    actions = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(mapper_params), hp,
+                               jnp.concatenate([obs_a, obs_b], axis=0), lat, inject_mask)
+    return actions[:n], actions[n:]
 
 
 def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: Hparams,
@@ -479,18 +516,24 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
     obs = batch["obs"]
 
     # 1. TD for the critic acting on stored chunks (Q_act; Q_lat(o, z) for dsrl_sac).
-    target = td_target(spec, policy, gen_params, params, hp, batch, k_td, inject_mask)
+    lat_next = actor_latents(spec, params.actor, hp, batch["next_obs"], k_td)
     if spec.has_action_critic:
+        lat_hat, f_hat = distillation_latents(spec, params, hp, obs, k_distill)
+        # a' = G(o', z', lambda A(u')) and a^ = G(o, z^, lambda f^) in one generator call
+        next_actions, a_hat = joint_decode(spec, policy, gen_params, params.mapper, hp, batch["next_obs"],
+                                           lat_next, obs, lat_hat, inject_mask)
+        target = td_target_from(spec, params, hp, batch, lat_next, next_actions)
         c_loss, c_grads = jax.value_and_grad(lambda p: critic_loss(spec, p, batch, target))(params.q_act)
         q_act, q_act_opt = _adam_step(params.q_act, c_grads, opt.q_act, hp.critic_lr)
         params = params.replace(q_act=q_act)
         opt = opt.replace(q_act=q_act_opt)
-        # 2. Distil Q_act into Q_lat (Eq. 10), gradients to nu only.
+        # 2. Distil the updated Q_act into Q_lat (Eq. 10), gradients to nu only.
         (d_loss, _), d_grads = jax.value_and_grad(
-            lambda p: distillation_loss(spec, policy, gen_params, p, params, hp, obs, k_distill,
-                                        inject_mask), has_aux=True)(params.q_lat)
+            lambda p: distillation_loss_from(spec, p, params.q_act, obs, lat_hat, f_hat, a_hat),
+            has_aux=True)(params.q_lat)
         q_lat, q_lat_opt = _adam_step(params.q_lat, d_grads, opt.q_lat, hp.critic_lr)
     else:
+        target = td_target_from(spec, params, hp, batch, lat_next, None)
         c_loss, c_grads = jax.value_and_grad(lambda p: critic_loss(spec, p, batch, target))(params.q_lat)
         q_lat, q_lat_opt = _adam_step(params.q_lat, c_grads, opt.q_lat, hp.critic_lr)
         d_loss = jnp.zeros(())

@@ -26,6 +26,7 @@ import shutil
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
@@ -134,7 +135,10 @@ def restore(path: str | pathlib.Path, like: Any) -> tuple[Any, dict]:
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
         out = ckpt.restore(path, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                                          meta=ocp.args.JsonRestore()))
-    return out["state"], out["meta"]
+    # Re-create the arrays as ordinary (uncommitted) device arrays, like the ones the
+    # compiled programs return; committed arrays would make jit compile a second time.
+    state = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), out["state"])
+    return state, out["meta"]
 
 
 def _existing(path: pathlib.Path) -> pathlib.Path:

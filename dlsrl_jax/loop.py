@@ -212,7 +212,7 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         key, k_upd = jax.random.split(state.key)
         (params, opt, _), ms = jax.lax.scan(one, (state.params, state.opt, k_upd), None, length=utd)
         finite = jnp.all(ms.pop("finite") > 0)
-        first_bad = jnp.where((state.nonfinite_iteration < 0) & ~finite, state.iteration,
+        first_bad = jnp.where((state.nonfinite_iteration < 0) & ~finite, state.iteration - 1,
                               state.nonfinite_iteration)
         state = state.replace(params=params, opt=opt, key=key, updates=state.updates + utd,
                               nonfinite_iteration=first_bad)
@@ -294,6 +294,29 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         evaluate=jax.jit(evaluate),
         evaluate_base=jax.jit(evaluate_base),
     )
+
+
+# Compiled programs are reused across runs of one process (tests, notebooks,
+# benchmark loops) when nothing that shapes them changed. Only static structure
+# goes into the key: seeds, float hyperparameters, steps and paths do not.
+_PROGRAMS: dict = {}
+
+
+def program_key(cfg: TrainConfig) -> TrainConfig:
+    """The part of cfg that determines the compiled programs."""
+    floats = {k: 0.0 for k in cfg.float_hparams()}
+    return dataclasses.replace(cfg, out=None, resume=False, checkpoints=True, seed=0, seeds=1, sweep=(),
+                               steps=1, **floats)
+
+
+def cached_programs(cfg: TrainConfig, env, policy) -> Programs:
+    """build_programs, memoised on (program_key(cfg), env, policy) identity."""
+    key = (program_key(cfg), id(env), id(policy))
+    hit = _PROGRAMS.get(key)
+    if hit is None or hit[0] is not env or hit[1] is not policy:
+        hit = (env, policy, build_programs(cfg, env, policy))
+        _PROGRAMS[key] = hit
+    return hit[2]
 
 
 def agent_keys(seeds: list[int]) -> jax.Array:

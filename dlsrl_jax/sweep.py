@@ -104,7 +104,7 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     out_dir = pathlib.Path(out_dir)
     agents = enumerate_agents(cfg, out_dir)
     hp = agent_lib.stack_hparams([a.hparams for a in agents])
-    programs = loop_lib.build_programs(cfg, env, policy)
+    programs = loop_lib.cached_programs(cfg, env, policy)
     gen_params = policy.params
     horizon = policy.horizon
     n_intervals = 0 if cfg.algo == "base" else cfg.num_intervals(horizon)
@@ -172,12 +172,8 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         m, ev, counters = jax.device_get((m, ev, (states.env_steps, states.iteration, states.updates,
                                                    states.nonfinite_iteration)))
         env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
-        for i, a in enumerate(agents):
-            if bad[i] >= 0:
-                raise NonFiniteLossError(
-                    f"non-finite loss in agent {a.name} at iteration {int(bad[i])} (env step "
-                    f"{int(bad[i]) * programs.env_steps_per_iteration}); last finite checkpoint: "
-                    f"{latest if cfg.checkpoints else 'none (checkpoints off)'}")
+        check_finite(agents, bad, programs.env_steps_per_iteration,
+                     latest if cfg.checkpoints else None)
         dt = time.time() - t0
         train_seconds += dt
         train_steps += steps_per_interval * len(agents)
@@ -213,6 +209,18 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         "evaluate": programs.evaluate._cache_size()},
         wall_time=time.time() - start,
         env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"))
+
+
+def check_finite(agents: list[AgentRun], nonfinite_iteration, env_steps_per_iteration: int,
+                 checkpoint: pathlib.Path | None) -> None:
+    """Raise NonFiniteLossError naming the first agent whose losses went NaN/inf, and when."""
+    for i, a in enumerate(agents):
+        it = int(nonfinite_iteration[i])
+        if it >= 0:
+            raise NonFiniteLossError(
+                f"non-finite loss in agent {a.name} at iteration {it} (env steps {it * env_steps_per_iteration}"
+                f"-{(it + 1) * env_steps_per_iteration}); the last finite state is "
+                f"{checkpoint if checkpoint else 'not saved (checkpoints off)'}")
 
 
 def _title(cfg: TrainConfig, a: AgentRun) -> str:

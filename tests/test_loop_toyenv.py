@@ -12,12 +12,16 @@ at most `speed` per step (the other entries are ignored), success when within
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from brax.envs.base import Env, State
 
+from configs.train import TrainConfig, validate
 from dlsrl_jax import generator
 from dlsrl_jax import loop as loop_lib
 
@@ -70,9 +74,39 @@ class ToyReachEnv(Env):
 
 
 def tiny_policy(obs_dim: int = 6, kind: str = "diffusion", seed: int = 0):
-    """A randomly initialised, very small frozen generator (untrained base policy)."""
-    return generator.init_policy(jax.random.PRNGKey(seed), obs_dim, 7, kind, width=16, num_blocks=2,
-                                 num_heads=2, mlp_ratio=2, time_embed_dim=8, num_sample_steps=2)
+    """A randomly initialised, very small frozen generator (untrained base policy).
+
+    `init_policy` zero-initialises the denoiser's output head (an untrained net
+    predicts 0, so its samples would not depend on obs or delta); the head gets
+    random weights here so that obs, z and delta all shape the actions.
+    """
+    policy = generator.init_policy(jax.random.PRNGKey(seed), obs_dim, 7, kind, width=16, num_blocks=2,
+                                   num_heads=2, mlp_ratio=2, time_embed_dim=8, num_sample_steps=4)
+    params = policy.params
+    head = params["net"]["head"]
+    kernel = 0.1 * jax.random.normal(jax.random.PRNGKey(seed + 1), head["kernel"].shape)
+    net = {**params["net"], "head": {**head, "kernel": kernel}}
+    return dataclasses.replace(policy, params={**params, "net": net})
+
+
+@functools.lru_cache(maxsize=None)
+def shared_env() -> ToyReachEnv:
+    """One env object per test session, so compiled training programs are reused across files."""
+    return ToyReachEnv()
+
+
+@functools.lru_cache(maxsize=None)
+def shared_policy():
+    return tiny_policy(shared_env().observation_size)
+
+
+def tiny_config(**overrides) -> TrainConfig:
+    """A training config small enough to compile and run in seconds on the toy task."""
+    base = dict(env="lift_mjx", algo="dlsrl", preset="cpu", num_envs=4, utd=2, batch_size=8,
+                buffer_size=256, initial_random_iterations=2, hidden_width=16, hidden_layers=1,
+                mapper_width=8, u_dim=4, eval_every=32, eval_episodes=6, steps=96)
+    base.update(overrides)
+    return validate(TrainConfig(**base))
 
 
 # ----------------------------------------------------------------------------

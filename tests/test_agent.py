@@ -1,0 +1,224 @@
+"""Losses, gradients and latents of the DLSRL agent family on tiny inputs."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from configs.train import TrainConfig
+from dlsrl_jax import agent as A
+from dlsrl_jax import replay
+from test_loop_toyenv import tiny_policy
+
+B = 5
+OBS = 6
+
+
+@pytest.fixture(scope="module")
+def policy():
+    return tiny_policy(OBS)
+
+
+def _spec(policy, algo):
+    cfg = TrainConfig(algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B)
+    return A.spec_from_config(cfg, policy)
+
+
+def _hp(**kw):
+    return A.hparams_from_dict({**TrainConfig().float_hparams(), **kw})
+
+
+def _batch(spec, key):
+    ks = jax.random.split(key, 4)
+    return dict(obs=jax.random.normal(ks[0], (B, OBS)),
+                actions=jax.random.uniform(ks[1], (B,) + spec.z_shape, minval=-1, maxval=1),
+                reward=-jnp.arange(B, dtype=jnp.float32), next_obs=jax.random.normal(ks[2], (B, OBS)),
+                discount_steps=jnp.full((B,), 4.0), terminal=jnp.zeros((B,)),
+                z=jax.random.normal(ks[3], (B,) + spec.z_shape))
+
+
+def _nonzero(tree):
+    return any(bool(jnp.any(x != 0)) for x in jax.tree.leaves(tree))
+
+
+def _all_zero(tree):
+    return all(bool(jnp.all(x == 0)) for x in jax.tree.leaves(tree))
+
+
+def _scale_mapper(params, factor=300.0):
+    """Blow up the mapper's small-init head so that delta is not negligible."""
+    return jax.tree.map(lambda x: x * factor, params)
+
+
+@pytest.mark.parametrize("algo", ["dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac"])
+def test_update_step_shapes_and_finite(policy, algo):
+    spec = _spec(policy, algo)
+    hp = _hp()
+    params, opt = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    batch = _batch(spec, jax.random.PRNGKey(1))
+    new, new_opt, m = jax.jit(lambda p, o, b, k: A.update_step(spec, policy, None, p, o, hp, policy.params,
+                                                               b, k))(params, opt, batch, jax.random.PRNGKey(2))
+    assert set(m) == set(A.METRIC_NAMES)
+    for v in m.values():
+        assert v.shape == () and bool(jnp.isfinite(v))
+    # structure is preserved, and what is learned moved
+    assert jax.tree.structure(new) == jax.tree.structure(params)
+    assert _nonzero(jax.tree.map(jnp.subtract, new.actor, params.actor))
+    assert _nonzero(jax.tree.map(jnp.subtract, new.q_lat, params.q_lat))
+    assert (new.q_act is None) == (algo == "dsrl_sac")
+    assert (new.mapper is None) == (algo in ("dsrl", "dsrl_sac"))
+    if algo == "dsrl_sac":
+        assert m["distill_loss"] == 0.0
+
+
+def test_latent_shapes_and_bounds(policy):
+    spec = _spec(policy, "dlsrl")
+    hp = _hp(noise_magnitude=0.5)
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    lat = A.actor_latents(spec, params.actor, hp, obs, jax.random.PRNGKey(2))
+    assert lat.z.shape == (B, 4, 7) and lat.u.shape == (B, 3)
+    assert lat.logp_z.shape == (B,) and lat.logp_u.shape == (B,)
+    assert float(jnp.max(jnp.abs(lat.z))) <= 0.5 and float(jnp.max(jnp.abs(lat.u))) <= 1.0
+    f = A.adapter_features(spec, params.mapper, lat.u)
+    delta = A.injection_delta(spec, f, hp.lambda_inj)
+    assert f.shape == (B, spec.token_width)
+    assert delta.shape == (B, policy.num_action_tokens, policy.width)
+    # one residual shared by the N_a action tokens, small at initialisation
+    np.testing.assert_array_equal(np.asarray(delta[:, 0]), np.asarray(delta[:, -1]))
+    assert float(jnp.max(jnp.abs(f))) < 0.05
+
+
+def test_squashed_gaussian_log_density():
+    """log p(z) of z = m tanh(x), x ~ N(mu, s^2): change of variables, checked directly."""
+    mean, log_std, m = jnp.array([[0.3, -1.2]]), jnp.array([[-0.5, 0.2]]), 2.0
+    z, logp = A._squashed_gaussian(jax.random.PRNGKey(0), mean, log_std, jnp.float32(m), False)
+    x = jnp.arctanh(z / m)
+    s = jnp.exp(log_std)
+    direct = jnp.sum(-0.5 * ((x - mean) / s) ** 2 - jnp.log(s) - 0.5 * math.log(2 * math.pi)
+                     - jnp.log(m * (1 - jnp.tanh(x) ** 2)), axis=-1)
+    np.testing.assert_allclose(np.asarray(logp), np.asarray(direct), rtol=1e-4, atol=1e-4)
+
+
+def test_actor_gradients_reach_theta_and_omega_only(policy):
+    spec = _spec(policy, "dlsrl")
+    hp = _hp()
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    grads = jax.grad(lambda am, q, la: A.actor_loss(spec, am, q, la, hp, obs, jax.random.PRNGKey(3))[0],
+                     argnums=(0, 1, 2))((params.actor, params.mapper), params.q_lat, params.log_alpha)
+    (g_actor, g_mapper), g_qlat, g_alpha = grads
+    assert _nonzero(g_actor) and _nonzero(g_mapper)  # theta and omega (Eq. 11)
+    assert _all_zero(g_qlat) and float(g_alpha) == 0.0  # nu and alpha are constants here
+
+
+def test_generator_params_never_get_gradients_but_delta_does(policy):
+    spec = _spec(policy, "dlsrl")
+    hp = _hp(lambda_inj=0.5)
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    mapper = _scale_mapper(params.mapper)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    lat = A.actor_latents(spec, params.actor, hp, obs, jax.random.PRNGKey(2))
+
+    def out(gen_params, mapper_params):
+        return jnp.sum(A.generate_actions(spec, policy, gen_params, mapper_params, hp, obs, lat, None) ** 2)
+
+    g_phi, g_omega = jax.grad(out, argnums=(0, 1))(policy.params, mapper)
+    assert _all_zero(g_phi)  # phi is frozen
+    assert _nonzero(g_omega)  # gradients flow through delta into the mapper
+
+
+def test_distillation_is_stop_gradient_and_trains_nu_only(policy):
+    spec = _spec(policy, "dlsrl")
+    hp = _hp()
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    params = params.replace(mapper=_scale_mapper(params.mapper))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    key = jax.random.PRNGKey(4)
+
+    def loss(q_lat, agent_params, gen_params):
+        return A.distillation_loss(spec, policy, gen_params, q_lat, agent_params, hp, obs, key, None)[0]
+
+    g_nu, g_agent, g_phi = jax.grad(loss, argnums=(0, 1, 2))(params.q_lat, params, policy.params)
+    assert _nonzero(g_nu)
+    # target sg[Q_act(o, a^)] and f^ = sg A(u^): no gradient to psi, theta, omega or phi (Eq. 10)
+    assert _all_zero(g_agent.q_act) and _all_zero(g_agent.actor) and _all_zero(g_agent.mapper)
+    assert _all_zero(g_phi)
+
+
+def test_td_target_is_constant_and_respects_termination(policy):
+    spec = _spec(policy, "dlsrl")
+    hp = _hp(discount=0.9)
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    batch = _batch(spec, jax.random.PRNGKey(1))
+    key = jax.random.PRNGKey(5)
+    target = lambda b, p=params: A.td_target(spec, policy, policy.params, p, hp, b, key, None)  # noqa: E731
+    # gradients of the TD loss reach only the online critic psi
+    g = jax.grad(lambda p: A.critic_loss(spec, p.q_act, batch, target(batch, p)))(params)
+    assert _nonzero(g.q_act)
+    assert _all_zero(g.actor) and _all_zero(g.mapper) and _all_zero(g.q_act_target) and float(g.log_alpha) == 0
+    # terminal (success) chunks do not bootstrap; others bootstrap with gamma^k, k executed steps
+    y_term = target({**batch, "terminal": jnp.ones((B,))})
+    np.testing.assert_allclose(np.asarray(y_term), np.asarray(batch["reward"]))
+    y4 = target(batch)
+    y2 = target({**batch, "discount_steps": jnp.full((B,), 2.0)})
+    v4 = (y4 - batch["reward"]) / 0.9 ** 4
+    v2 = (y2 - batch["reward"]) / 0.9 ** 2
+    np.testing.assert_allclose(np.asarray(v4), np.asarray(v2), rtol=1e-5, atol=1e-5)
+
+
+def test_entropy_is_on_the_noise_branch_only(policy):
+    spec = _spec(policy, "dlsrl")
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), _hp())
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    key = jax.random.PRNGKey(6)
+    lat = A.actor_latents(spec, params.actor, _hp(), obs, key)
+    assert float(jnp.max(jnp.abs(lat.logp_u))) > 0  # the u branch has a density, but ...
+    am = (params.actor, params.mapper)
+    la1, la2 = jnp.log(2.0), jnp.log(0.5)
+    l1, logp = A.actor_loss(spec, am, params.q_lat, la1, _hp(), obs, key)
+    l2, _ = A.actor_loss(spec, am, params.q_lat, la2, _hp(), obs, key)
+    # ... d loss / d alpha is E[log pi^z] alone (Eq. 11)
+    np.testing.assert_allclose(float((l1 - l2) / 1.5), float(jnp.mean(lat.logp_z)), rtol=1e-4)
+    np.testing.assert_array_equal(np.asarray(logp), np.asarray(lat.logp_z))
+    # DLSRL-Rep learns no z: its entropy term is the u branch
+    rep = _spec(policy, "dlsrl_rep")
+    rep_params, _ = A.init_agent(rep, jax.random.PRNGKey(0), _hp())
+    rep_lat = A.actor_latents(rep, rep_params.actor, _hp(), obs, key)
+    assert float(jnp.max(jnp.abs(rep_lat.logp_z))) == 0.0
+    np.testing.assert_array_equal(np.asarray(rep_lat.entropy_logp(rep)), np.asarray(rep_lat.logp_u))
+
+
+def test_lambda_zero_dlsrl_actions_equal_dsrl(policy):
+    dl, ds = _spec(policy, "dlsrl"), _spec(policy, "dsrl")
+    params, _ = A.init_agent(dl, jax.random.PRNGKey(0), _hp())
+    mapper = _scale_mapper(params.mapper)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    lat = A.actor_latents(dl, params.actor, _hp(), obs, jax.random.PRNGKey(2))
+    dsrl_lat = A.Latents(z=lat.z, u=None, logp_z=lat.logp_z, logp_u=lat.logp_u)
+    a_dl0 = A.generate_actions(dl, policy, policy.params, mapper, _hp(lambda_inj=0.0), obs, lat, None)
+    a_ds = A.generate_actions(ds, policy, policy.params, None, _hp(), obs, dsrl_lat, None)
+    np.testing.assert_array_equal(np.asarray(a_dl0), np.asarray(a_ds))
+    a_dl = A.generate_actions(dl, policy, policy.params, mapper, _hp(lambda_inj=0.5), obs, lat, None)
+    assert float(jnp.max(jnp.abs(a_dl - a_ds))) > 1e-4  # the injection does act when lambda > 0
+
+
+def test_replay_ring_buffer():
+    row = dict(x=jnp.zeros((2,)), r=jnp.zeros(()))
+    buf = replay.init_buffer(replay.round_capacity(5, 2), row)
+    assert buf.capacity == 6
+    for i in range(4):
+        buf = replay.add_rows(buf, dict(x=jnp.full((2, 2), float(i)), r=jnp.array([i, i], jnp.float32)))
+        assert int(buf.size) == min(2 * (i + 1), 6)
+    # the oldest write (0) was overwritten by the fourth (3): rows hold 3, 3, 1, 1, 2, 2
+    np.testing.assert_array_equal(np.asarray(buf.data["r"]), [3, 3, 1, 1, 2, 2])
+    assert int(buf.insert_pos) == 2
+    small = replay.add_rows(replay.init_buffer(6, row), dict(x=jnp.ones((2, 2)), r=jnp.ones((2,))))
+    s = replay.sample_rows(small, jax.random.PRNGKey(0), 100)
+    np.testing.assert_array_equal(np.asarray(s["r"]), np.ones(100))  # only filled rows are drawn
+    with pytest.raises(ValueError, match="multiple"):
+        replay.add_rows(replay.init_buffer(5, row), dict(x=jnp.ones((2, 2)), r=jnp.ones((2,))))

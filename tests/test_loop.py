@@ -1,0 +1,128 @@
+"""End-to-end training runs on the toy task: outputs, reproducibility, resume, no recompilation."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dlsrl_jax import agent as agent_lib
+from dlsrl_jax import io as io_lib
+from dlsrl_jax import loop as loop_lib
+from dlsrl_jax import sweep
+from test_loop_toyenv import shared_env, shared_policy, tiny_config
+
+INTERVALS = 3  # tiny_config: steps=96, eval_every=32, 4 envs x H=4 -> 2 iterations per interval
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run_a")
+    result = sweep.run_training(tiny_config(), shared_env(), shared_policy(), out, progress=False)
+    return out, result
+
+
+def test_run_writes_its_outputs(first_run):
+    out, result = first_run
+    rows = io_lib.read_metrics(out / "metrics.jsonl")
+    assert len(rows) == 1 + INTERVALS
+    assert rows[0]["env_steps"] == 0 and rows[0]["policy"] == "base"
+    assert [r["env_steps"] for r in rows] == [0, 32, 64, 96]
+    for key in ("env_steps", "wall_time", "success_rate", "episode_length", "critic_loss", "distill_loss",
+                "actor_loss", "alpha", "train_success_rate"):
+        assert key in rows[-1]
+    for r in rows:
+        assert 0.0 <= r["success_rate"] <= 1.0 and 1.0 <= r["episode_length"] <= 12.0
+    # the first interval is all initial random rollouts (2 iterations): no updates yet
+    assert rows[1]["updates"] == 0 and rows[2]["updates"] == 2 * 2
+    assert np.isfinite(rows[-1]["critic_loss"]) and rows[-1]["critic_loss"] > 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["config"]["algo"] == "dlsrl" and cfg["config"]["num_envs"] == 4
+    assert (out / "success.png").stat().st_size > 1000
+    assert io_lib.checkpoint_exists(out / "checkpoints" / "latest")
+    assert io_lib.checkpoint_exists(out / "checkpoints" / "best")
+    assert io_lib.read_checkpoint_meta(out / "checkpoints" / "latest")["intervals_done"] == INTERVALS
+
+
+def test_no_recompilation_after_the_first_interval(first_run):
+    _, result = first_run
+    assert result.compile_counts == {"train_interval": 1, "evaluate": 1}
+
+
+def test_same_seed_gives_identical_metrics(first_run, tmp_path):
+    out, first = first_run
+    again = sweep.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=False)
+    assert _strip(again.rows["seed=0"]) == _strip(first.rows["seed=0"])
+    other = sweep.run_training(tiny_config(seed=1), shared_env(), shared_policy(), tmp_path / "s1",
+                               progress=False)
+    assert _strip(other.rows["seed=1"]) != _strip(first.rows["seed=0"])
+
+
+def test_resume_continues_exactly(first_run, tmp_path):
+    _, first = first_run
+    cfg = tiny_config()
+    part = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False,
+                              stop_after_intervals=1)
+    assert len(part.rows["seed=0"]) == 2
+    with pytest.raises(FileExistsError):
+        sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False)
+    resumed = sweep.run_training(dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(),
+                                 tmp_path, progress=False)
+    assert _strip(resumed.rows["seed=0"]) == _strip(first.rows["seed=0"])
+    assert _strip(io_lib.read_metrics(tmp_path / "metrics.jsonl")) == _strip(first.rows["seed=0"])
+    with pytest.raises(ValueError, match="other settings"):
+        sweep.run_training(dataclasses.replace(cfg, resume=True, utd=3), shared_env(), shared_policy(),
+                           tmp_path, progress=False)
+
+
+def test_state_counters_and_buffer(first_run):
+    cfg = tiny_config()
+    programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
+    hp = agent_lib.stack_hparams([cfg.float_hparams()])
+    states = programs.init(loop_lib.agent_keys([0]), hp)
+    assert programs.train_interval._cache_size() == 1  # the cached program of first_run is reused
+    states, _ = programs.train_interval(states, hp, shared_policy().params)
+    states, m = programs.train_interval(states, hp, shared_policy().params)
+    assert int(states.iteration[0]) == 4 and int(states.env_steps[0]) == 4 * 4 * 4
+    assert int(states.buffer.size[0]) == 4 * 4  # one row per env per iteration
+    assert int(states.updates[0]) == 2 * 2  # updates only after the 2 random iterations
+    assert int(states.nonfinite_iteration[0]) == -1
+    rows = jax.tree.map(lambda x: x[0, :16], states.buffer.data)
+    assert bool(jnp.all(rows["discount_steps"] >= 1)) and bool(jnp.all(rows["discount_steps"] <= 4))
+    assert bool(jnp.all(rows["reward"] <= 0)) and bool(jnp.all(rows["reward"] >= -4))
+    assert float(m["updated_iterations"][0]) == 2.0
+
+
+def test_nonfinite_losses_are_detected(first_run):
+    cfg = tiny_config()
+    programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
+    hp = agent_lib.stack_hparams([cfg.float_hparams()])
+    states = programs.init(loop_lib.agent_keys([0]), hp)
+    states, _ = programs.train_interval(states, hp, shared_policy().params)  # random rollouts only
+    poisoned = states.params.replace(q_act=jax.tree.map(lambda x: x * jnp.nan, states.params.q_act))
+    states, _ = programs.train_interval(states.replace(params=poisoned), hp, shared_policy().params)
+    bad = np.asarray(states.nonfinite_iteration)
+    assert bad[0] == 2  # the first iteration with updates
+    agents = sweep.enumerate_agents(cfg, __import__("pathlib").Path("x"))
+    with pytest.raises(sweep.NonFiniteLossError, match="iteration 2 \\(env steps 32-48\\)"):
+        sweep.check_finite(agents, bad, programs.env_steps_per_iteration, None)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", ["dsrl", "dlsrl"])
+def test_learns_on_the_toy_task(tmp_path, algo):
+    """Steering a random generator's latents lifts success well above the base policy's."""
+    cfg = tiny_config(algo=algo, steps=6144, eval_every=1024, eval_episodes=64, num_envs=8, utd=8,
+                      batch_size=64, hidden_width=64, hidden_layers=2, buffer_size=8192,
+                      initial_random_iterations=16, init_alpha=0.1, checkpoints=False)
+    rows = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
+    base, final = rows[0]["success_rate"], max(r["success_rate"] for r in rows[-2:])
+    assert final >= base + 0.2, [r["success_rate"] for r in rows]
