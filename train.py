@@ -61,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
     a("--hidden-width", type=int, help="width of actor and critic MLPs; " + _preset_default("hidden_width"))
     a("--hidden-layers", type=int, help="hidden layers of actor and critic MLPs; "
       + _preset_default("hidden_layers"))
+    a("--mapper-width", type=int, help="hidden width of the adapter feature mapper A_omega; "
+      + _preset_default("mapper_width"))
     a("--u-dim", type=int, default=d.u_dim, help="dimension d_u of the representation latent "
       "(default: %(default)s)")
     for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
@@ -96,7 +98,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         algo=args.algo, generator=args.generator, seed=args.seed, seeds=args.seeds, steps=args.steps,
         num_envs=args.num_envs, utd=args.utd, batch_size=args.batch_size, buffer_size=args.buffer_size,
         initial_random_iterations=args.initial_random_iterations, hidden_width=args.hidden_width,
-        hidden_layers=args.hidden_layers, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
+        hidden_layers=args.hidden_layers, mapper_width=args.mapper_width, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
         sample_steps=args.sample_steps, policy_path=args.policy_path, eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, resume=args.resume, checkpoints=not args.no_checkpoints,
         sweep=config_lib.parse_sweep(args.sweep))

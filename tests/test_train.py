@@ -1,0 +1,117 @@
+"""train.py: flags, validation before any compilation, the run it makes, configs and presets."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import train
+from configs import presets, tasks
+from configs import train as config_lib
+from dlsrl_jax import io as io_lib
+from test_loop_toyenv import shared_env, shared_policy, tiny_config
+
+TINY_FLAGS = ["--preset=cpu", "--num-envs=4", "--utd=2", "--batch-size=8", "--buffer-size=256",
+              "--initial-random-iterations=2", "--hidden-width=16", "--hidden-layers=1", "--mapper-width=8",
+              "--u-dim=4", "--eval-every=32", "--eval-episodes=6", "--steps=96", "--no-progress"]
+
+
+@pytest.fixture
+def nothing_compiles(monkeypatch):
+    """Fail the test if train.py gets as far as building an env or a training program."""
+    import envs
+    from dlsrl_jax import sweep
+
+    def boom(*a, **k):
+        raise AssertionError("reached compilation")
+
+    monkeypatch.setattr(envs, "make", boom)
+    monkeypatch.setattr(sweep, "run_training", boom)
+
+
+def test_help_lists_every_option_with_its_default(capsys):
+    with pytest.raises(SystemExit) as e:
+        train.main(["--help"])
+    assert e.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())  # undo line wrapping
+    for flag in ("--env", "--algo", "--seed", "--seeds", "--steps", "--num-envs", "--utd", "--lambda-inj",
+                 "--inject-blocks", "--generator", "--eval-every", "--eval-episodes", "--out", "--resume",
+                 "--sweep", "--preset"):
+        assert flag in text
+    assert "default: 0.06" in text and "default: lift_mjx" in text and "gpu: 50, cpu: 16" in text
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--env=kitchen"], "unknown env 'kitchen'"),
+    (["--algo=ppo"], "unknown algo 'ppo'"),
+    (["--steps=-5"], "steps=-5 is out of range"),
+    (["--lambda-inj=1.5"], "lambda_inj=1.5 is out of range"),
+    (["--generator=gan"], "unknown generator"),
+    (["--preset=tpu"], "unknown preset"),
+    (["--num-envs=0"], "num_envs=0 is out of range"),
+    (["--inject-blocks=a,b"], "inject-blocks"),
+    (["--sweep", "lambda_inj=0,abc"], "numbers"),
+    (["--sweep", "batch_size=1,2"], "not a sweepable"),
+])
+def test_bad_values_are_clear_errors_before_compilation(nothing_compiles, capsys, argv, message):
+    with pytest.raises(SystemExit) as e:
+        train.main(argv)
+    assert e.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_missing_base_policy_is_the_generators_clear_error(nothing_compiles, capsys, tmp_path):
+    missing = tmp_path / "no_such_policy"
+    assert train.main(["--env=lift_mjx", f"--policy-path={missing}"]) == 2
+    err = capsys.readouterr().err
+    assert str(missing) in err and "No base-policy checkpoint" in err
+
+
+def test_inject_blocks_checked_against_the_generator(nothing_compiles, monkeypatch, capsys):
+    monkeypatch.setattr(train, "load_base_policy", lambda cfg: shared_policy())
+    assert train.main(["--inject-blocks=0,5"]) == 2  # the tiny generator has 2 blocks
+    assert "must be in [0, 2)" in capsys.readouterr().err
+
+
+def test_presets_tasks_and_overrides():
+    gpu = config_lib.resolve("can_mjx", "gpu")
+    assert (gpu.hidden_width, gpu.hidden_layers, gpu.batch_size, gpu.num_envs) == (2048, 3, 256, 50)
+    assert gpu.utd == tasks.TASKS["can_mjx"].utd == 20 and gpu.initial_random_iterations == 1501
+    sq = config_lib.resolve("square_mjx", "gpu")
+    assert sq.discount == 0.999 and sq.initial_random_iterations == 2001
+    cpu = config_lib.resolve("lift_mjx", "cpu", utd=7, lambda_inj=0.03)
+    assert cpu.hidden_width == presets.PRESETS["cpu"]["hidden_width"] and cpu.utd == 7
+    assert cpu.lambda_inj == 0.03 and cpu.discount == 0.99
+    assert config_lib.resolve("lift_mjx", "auto").preset == presets.auto_preset() == "cpu"  # no GPU here
+    d = config_lib.TrainConfig()
+    assert (d.lambda_inj, d.actor_lr, d.tau, d.init_alpha, d.target_entropy, d.u_dim) == (
+        0.06, 3e-4, 0.005, 1.0, 0.0, 16)
+    back = config_lib.TrainConfig.from_json(json.loads(json.dumps(
+        config_lib.resolve("lift_mjx", "cpu", sweep=config_lib.parse_sweep(["tau=0.01,0.02"])).to_json())))
+    assert back.sweep == (("tau", (0.01, 0.02)),)
+
+
+def test_cli_run_end_to_end(monkeypatch, tmp_path, capsys):
+    """The CLI on the toy task: flags -> config -> training -> run folder (shares test_loop's program)."""
+    import envs
+
+    monkeypatch.setattr(envs, "make", lambda name: shared_env())
+    monkeypatch.setattr(train, "load_base_policy", lambda cfg: shared_policy())
+    out = tmp_path / "cli"
+    assert train.main(TINY_FLAGS + [f"--out={out}"]) == 0
+    printed = capsys.readouterr().out
+    assert "base" in printed and "final" in printed and "env steps/s" in printed
+    rows = io_lib.read_metrics(out / "metrics.jsonl")
+    assert [r["env_steps"] for r in rows] == [0, 32, 64, 96]
+    saved = json.loads((out / "config.json").read_text())["config"]
+    assert saved["num_envs"] == 4 and saved["preset"] == "cpu" and saved["out"] == str(out)
+    # the same flags as tiny_config(): so the compiled program of test_loop was reused
+    cfg = train.config_from_args(train.build_parser().parse_args(TINY_FLAGS))
+    from dlsrl_jax import loop
+    assert loop.program_key(cfg) == loop.program_key(tiny_config())
+    # a second run into the same folder is refused; --resume of a finished run adds nothing
+    assert train.main(TINY_FLAGS + [f"--out={out}"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert train.main(TINY_FLAGS + [f"--out={out}", "--resume"]) == 0
+    assert len(io_lib.read_metrics(out / "metrics.jsonl")) == 4
