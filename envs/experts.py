@@ -126,7 +126,92 @@ def lift_policy(obs, op: Operator):
   return _pose_action(eef, hand, target, yaw_cmd, grip, op.speed), held
 
 
-_POLICIES = {"lift_mjx": lift_policy}
+# --- Can -------------------------------------------------------------------
+CAN_DROP = (0.2, 0.40)  # where the can is set down (centre of the target quadrant)
+CAN_CARRY_Z = 1.0  # eef height while carrying over the bin walls
+CAN_RELEASE_Z = 0.875  # open when the can centre is this low over the drop point
+
+
+def can_policy(obs, op: Operator):
+  can = obs[0:3]
+  can_mat = _obj_mat(obs[3:7])
+  eef, hand, opening = _robot(obs, 14)
+  hand_yaw = _yaw_of(hand)
+  up = jnp.array([0.0, 0.0, 1.0])
+  dist = jnp.linalg.norm(can - eef)
+  held = (opening < 0.056) & (opening > 0.036) & (dist < 0.03)
+  # approach and grasp (octagonal can: grasp across the nearest pair of flats)
+  grasp_point = can + op.grasp_offset
+  rel = grasp_point - eef
+  yaw_err = _wrap_period(_yaw_of(can_mat) + op.yaw_offset - hand_yaw, jnp.pi / 4)
+  dz = _descend_height(jnp.linalg.norm(rel[:2]), yaw_err, op.hover)
+  approach = grasp_point + up * dz
+  closing = (jnp.linalg.norm(rel) < 0.01) | ((opening < 0.075) & (dist < 0.02))
+  # carry: up over the walls, across, down, release
+  drop = jnp.asarray(CAN_DROP) + 3.0 * op.grasp_offset[:2]
+  to_drop = drop - can[:2]
+  near_drop = jnp.linalg.norm(to_drop) < 0.015
+  high = can[2] > 0.93
+  carry_xy = eef[:2] + jnp.where(high | near_drop, 1.0, 0.0) * to_drop
+  carry_z = jnp.where(near_drop, eef[2] - 0.04, CAN_CARRY_Z)
+  carry = jnp.concatenate([carry_xy, carry_z[None]])
+  release = near_drop & (can[2] < CAN_RELEASE_Z)
+  # after release: move away (success needs the gripper released and away)
+  placed = ((can[0] > 0.1) & (can[0] < 0.295) & (can[1] > 0.28) & (can[1] < 0.525)
+            & (can[2] < 0.9))
+  retreat = eef + up * 0.1
+  target = jnp.where(held, carry, jnp.where(placed, retreat, approach))
+  grip = jnp.where(held, jnp.where(release, -1.0, 1.0),
+                   jnp.where(closing & ~placed, 1.0, -1.0))
+  yaw_cmd = jnp.where(held | placed, 0.0, yaw_err)
+  return _pose_action(eef, hand, target, yaw_cmd, grip, op.speed), held & ~release
+
+
+# --- Square ------------------------------------------------------------------
+PEG_XY = (0.23, 0.1)
+HANDLE_OFFSET = 0.054  # handle centre along the nut's x axis
+NUT_CARRY_Z = 1.06  # nut centre height that clears the peg top (1.02)
+
+
+def square_policy(obs, op: Operator):
+  nut = obs[0:3]
+  nut_mat = _obj_mat(obs[3:7])
+  eef, hand, opening = _robot(obs, 14)
+  hand_yaw = _yaw_of(hand)
+  up = jnp.array([0.0, 0.0, 1.0])
+  handle = nut + nut_mat @ jnp.array([HANDLE_OFFSET, 0.0, 0.0])
+  hdist = jnp.linalg.norm(handle - eef)
+  held = (opening < 0.03) & (opening > 0.01) & (hdist < 0.03)
+  # approach the handle, fingers across its width (symmetric under a half turn)
+  grasp_point = handle + jnp.array([0.0, 0.0, 0.008]) + op.grasp_offset * jnp.array([1.0, 0.4, 1.0])
+  rel = grasp_point - eef
+  nut_yaw = _yaw_of(nut_mat)
+  yaw_err = _wrap_period(nut_yaw + op.yaw_offset - hand_yaw, jnp.pi)
+  dz = _descend_height(jnp.linalg.norm(rel[:2]), yaw_err, op.hover)
+  approach = grasp_point + up * dz
+  closing = (jnp.linalg.norm(rel) < 0.01) | ((opening < 0.075) & (hdist < 0.02))
+  # carry: lift above the peg, turn the nut square to the peg, centre, lower
+  to_peg = jnp.asarray(PEG_XY) - nut[:2]
+  off_peg = jnp.linalg.norm(to_peg)
+  nut_turn = _wrap_period(-nut_yaw, jnp.pi / 2)
+  on_peg_already = nut[2] < 1.03
+  aligned = jnp.where(on_peg_already, (off_peg < 0.007) & (jnp.abs(nut_turn) < 0.1),
+                      (off_peg < 0.004) & (jnp.abs(nut_turn) < 0.05))
+  high = nut[2] > NUT_CARRY_Z - 0.015
+  carry_xy = eef[:2] + jnp.where(high | aligned, 1.0, 0.0) * to_peg
+  carry_z = jnp.where(aligned, eef[2] - 0.04, eef[2] + (NUT_CARRY_Z - nut[2]))
+  carry = jnp.concatenate([carry_xy, carry_z[None]])
+  release = aligned & (nut[2] < 0.88)
+  placed = (off_peg < 0.03) & (nut[2] < 0.87)
+  retreat = eef + up * 0.1
+  target = jnp.where(held, carry, jnp.where(placed, retreat, approach))
+  grip = jnp.where(held, jnp.where(release, -1.0, 1.0),
+                   jnp.where(closing & ~placed, 1.0, -1.0))
+  yaw_cmd = jnp.where(held, nut_turn, jnp.where(placed, 0.0, yaw_err))
+  return _pose_action(eef, hand, target, yaw_cmd, grip, op.speed), held & ~release
+
+
+_POLICIES = {"lift_mjx": lift_policy, "can_mjx": can_policy, "square_mjx": square_policy}
 
 
 def _noisy(action, held, op: Operator, rng):

@@ -42,8 +42,6 @@ def lift_xml(opts: scene.PhysicsOptions) -> str:
       scene.pair_xml("cube", "table_top", table_friction),
       scene.pair_xml("pad_left", "cube", PAD_FRICTION),
       scene.pair_xml("pad_right", "cube", PAD_FRICTION),
-      scene.pair_xml("pad_left", "table_top", table_friction),
-      scene.pair_xml("pad_right", "table_top", table_friction),
   ]
   hand_start = (EEF_START[0], EEF_START[1], EEF_START[2] + scene.EEF_OFFSET)
   return scene.assemble("lift_mjx", opts, hand_start, "", world, pairs), hand_start
@@ -58,7 +56,7 @@ class Lift(HandTaskEnv):
   def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
     xml, hand_start = lift_xml(physics or scene.PhysicsOptions())
     super().__init__(xml, hand_start,
-                     workspace_lo=(-0.35, -0.35, TABLE_Z + 0.005),
+                     workspace_lo=(-0.35, -0.35, TABLE_Z + scene.EEF_MIN_HEIGHT),
                      workspace_hi=(0.35, 0.35, TABLE_Z + 0.45), reward=reward)
     self._cube_geom = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "cube")
 

@@ -35,6 +35,10 @@ PAD_HALF = (0.008, 0.004, 0.016)  # finger pad box half-sizes (x, y thickness, z
 PAD_Z = 0.105  # hand-local z of the pad centres
 EEF_OFFSET = PAD_Z  # grip site (the end effector) sits between the pad centres
 HAND_QUAT = "0 1 0 0"  # 180 deg about x: hand-local +z is world -z
+# The pads do not collide with the table (saves 8 contacts per step); instead
+# the eef target never goes lower than this above the table top, so the pad
+# tips (PAD_HALF[2] below the eef) stay above it when the hand points down.
+EEF_MIN_HEIGHT = 0.018
 
 # Servo gains of the position-controlled joints (critically damped).
 SLIDE_KP = 2000.0
