@@ -60,7 +60,9 @@ class PretrainRecipe:
 
 # Per task: the starting recipe (same for both generators unless overridden).
 RECIPES: dict[str, PretrainRecipe] = {
-    "lift_mjx": PretrainRecipe(episodes=100, steps=10_000, num_train_steps=20,
+    # Lift is easy: on CPU, 50 MH demos (37 successful) and batch 128 entered the band after
+    # 300 steps (probe: 46 % over 50 episodes).
+    "lift_mjx": PretrainRecipe(episodes=50, steps=5_000, batch_size=128, num_train_steps=20,
                                target_success=(0.40, 0.70)),
     "can_mjx": PretrainRecipe(episodes=200, steps=20_000, num_train_steps=20,
                               target_success=(0.15, 0.40)),
