@@ -1,0 +1,210 @@
+"""Behaviour of the MJX task ports: interface, determinism, spawn ranges,
+success predicates, agreement with classic MuJoCo.
+
+Compiled functions are shared through module-scoped fixtures; batches are tiny.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from brax.envs.base import Env
+from mujoco import mjx
+
+import envs
+from envs import can as can_mod
+from envs import lift as lift_mod
+from envs import rotations as rot
+from envs import scene
+from envs import square as square_mod
+
+OBS_SIZE = {"lift_mjx": 19, "can_mjx": 23, "square_mjx": 23}
+HORIZON = {"lift_mjx": 300, "can_mjx": 300, "square_mjx": 400}
+
+
+@pytest.fixture(scope="module")
+def all_envs():
+  return {n: envs.make(n) for n in envs.ENV_NAMES}
+
+
+def test_make_rejects_unknown_names_and_overrides():
+  with pytest.raises(ValueError, match="lift_mjx"):
+    envs.make("lift")
+  with pytest.raises(ValueError, match="reward"):
+    envs.make("lift_mjx", rewrd="dense")
+  with pytest.raises(ValueError, match="sparse"):
+    envs.make("lift_mjx", reward="shaped")
+
+
+@pytest.mark.parametrize("name", envs.ENV_NAMES)
+def test_interface_shapes_and_dtypes(all_envs, name):
+  env = all_envs[name]
+  assert isinstance(env, Env)
+  assert env.observation_size == OBS_SIZE[name]
+  assert env.action_size == 7
+  assert env.max_episode_steps == HORIZON[name]
+  assert env.control_dt == pytest.approx(0.05)
+  assert isinstance(env.mj_model, mujoco.MjModel)
+  assert mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_BODY, env.obj_body) >= 0
+  # shapes without compiling: abstract evaluation of reset and step
+  s = jax.eval_shape(env.reset, jax.random.PRNGKey(0))
+  s2 = jax.eval_shape(env.step, s, jax.ShapeDtypeStruct((7,), jnp.float32))
+  for st in (s, s2):
+    assert st.obs.shape == (OBS_SIZE[name],) and st.obs.dtype == jnp.float32
+    assert st.reward.shape == () and st.reward.dtype == jnp.float32
+    assert st.done.shape == () and st.done.dtype == jnp.float32
+    assert st.metrics["success"].dtype == jnp.float32
+    assert st.info["steps"].dtype == jnp.int32
+    assert st.info["truncation"].dtype == jnp.float32
+    assert isinstance(st.pipeline_state, mjx.Data)
+
+
+@pytest.fixture(scope="module")
+def lift_fns(all_envs):
+  env = all_envs["lift_mjx"]
+  return env, jax.jit(env.reset), jax.jit(env.step), jax.jit(jax.vmap(env.reset)), jax.jit(
+      jax.vmap(env.step))
+
+
+def test_batch_equals_single_runs(lift_fns):
+  env, reset, step, vreset, vstep = lift_fns
+  keys = jax.random.split(jax.random.PRNGKey(1), 3)
+  actions = jax.random.uniform(jax.random.PRNGKey(2), (2, 3, 7), minval=-1, maxval=1)
+  batch = vreset(keys)
+  for t in range(2):
+    batch = vstep(batch, actions[t])
+  for i in range(3):
+    single = reset(keys[i])
+    for t in range(2):
+      single = step(single, actions[t, i])
+    np.testing.assert_allclose(np.asarray(batch.obs[i]), np.asarray(single.obs), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(batch.pipeline_state.qpos[i]),
+                               np.asarray(single.pipeline_state.qpos), atol=1e-5)
+
+
+def test_same_key_same_trajectory_bitwise(lift_fns):
+  env, reset, step, vreset, vstep = lift_fns
+  a = jnp.array([0.3, -0.2, -0.5, 0.1, 0.0, 0.4, 1.0])
+
+  def run(key):
+    s = reset(key)
+    obs = [s.obs]
+    for _ in range(3):
+      s = step(s, a)
+      obs.append(s.obs)
+    return np.stack([np.asarray(o) for o in obs])
+
+  k = jax.random.PRNGKey(7)
+  np.testing.assert_array_equal(run(k), run(k))
+  assert not np.array_equal(run(k), run(jax.random.PRNGKey(8)))
+
+
+@pytest.mark.parametrize("name", envs.ENV_NAMES)
+def test_reset_within_spawn_ranges(all_envs, name):
+  env = all_envs[name]
+  states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 64))
+  p = np.asarray(states.pipeline_state.xpos[:, env._obj_id])
+  q = np.asarray(states.pipeline_state.xquat[:, env._obj_id])
+  yaw = 2 * np.arctan2(q[:, 3], q[:, 0])
+  assert np.all(np.abs(q[:, 1:3]) < 1e-6)  # upright, only yaw
+  assert np.ptp(np.mod(yaw, 2 * np.pi)) > 4.0  # yaw spread over the circle
+  if name == "lift_mjx":
+    half = np.asarray(states.info["cube_half"])
+    assert half.min() >= 0.020 and half.max() <= 0.022
+    assert np.all(np.abs(p[:, :2]) <= 0.03 + 1e-6)
+    np.testing.assert_allclose(p[:, 2], 0.8 + half[:, 2], atol=1e-6)
+  elif name == "can_mjx":
+    assert np.all(np.abs(p[:, 0] - 0.1) <= 0.145 + 1e-6)
+    assert np.all(np.abs(p[:, 1] + 0.25) <= 0.195 + 1e-6)
+    np.testing.assert_allclose(p[:, 2], 0.84, atol=1e-6)
+  else:
+    assert np.all((p[:, 0] >= -0.115 - 1e-6) & (p[:, 0] <= -0.11 + 1e-6))
+    assert np.all((p[:, 1] >= 0.11 - 1e-6) & (p[:, 1] <= 0.225 + 1e-6))
+  # nothing succeeded at reset, the gripper starts open
+  assert np.all(np.asarray(states.metrics["success"]) == 0)
+  np.testing.assert_allclose(np.asarray(states.obs[:, -2:]), [[0.04, -0.04]] * 64, atol=1e-6)
+
+
+def _placed(env, state, obj_pos, eef_pos):
+  """A state with the object at obj_pos (upright) and the eef at eef_pos."""
+  d = state.pipeline_state
+  qpos = d.qpos.at[env._obj_qadr:env._obj_qadr + 7].set(
+      jnp.concatenate([jnp.asarray(obj_pos), jnp.array([1.0, 0, 0, 0])]))
+  origin = jnp.asarray(eef_pos) + jnp.array([0.0, 0.0, scene.EEF_OFFSET])
+  qpos = qpos.at[env._slide_adr].set(origin - env._base_pos0)
+  qpos = qpos.at[env._hinge_adr].set(0.0)
+  d = mjx.forward(env._model(state.info), d.replace(qpos=qpos))
+  return d
+
+
+@pytest.mark.parametrize("name,obj,eef,expected", [
+    ("lift_mjx", (0.0, 0.0, 0.86), (0.0, 0.0, 0.86), 1.0),  # lifted (held)
+    ("lift_mjx", (0.0, 0.0, 0.83), (0.0, 0.0, 0.83), 0.0),  # only just off the table
+    ("can_mjx", (0.2, 0.4, 0.84), (0.2, 0.4, 1.0), 1.0),  # in the quadrant, released
+    ("can_mjx", (0.2, 0.4, 0.84), (0.2, 0.4, 0.845), 0.0),  # in the quadrant, still held
+    ("can_mjx", (0.05, 0.4, 0.84), (0.05, 0.4, 1.0), 0.0),  # target bin, other quadrant
+    ("can_mjx", (0.2, 0.2, 0.84), (0.2, 0.2, 1.0), 0.0),  # on the divider side edge
+    ("square_mjx", (0.23, 0.1, 0.83), (0.28, 0.1, 0.84), 1.0),  # on the peg
+    ("square_mjx", (0.23, 0.1, 0.95), (0.28, 0.1, 0.96), 0.0),  # above the peg
+    ("square_mjx", (0.30, 0.1, 0.83), (0.35, 0.1, 0.84), 0.0),  # beside the peg
+    ("square_mjx", (0.23, 0.1, 0.83), (0.23, 0.1, 0.84), 0.0),  # gripper at the nut centre
+])
+def test_success_predicates(all_envs, name, obj, eef, expected):
+  env = all_envs[name]
+  state = env.reset(jax.random.PRNGKey(0))
+  d = _placed(env, state, obj, eef)
+  assert float(env._success(d, state.info)) == expected
+
+
+def test_done_reward_and_truncation_follow_success_and_horizon(lift_fns):
+  env, reset, step, _, _ = lift_fns
+  s = reset(jax.random.PRNGKey(4))
+  # at the last step of the horizon without success: done and truncated
+  s = s.replace(info=dict(s.info, steps=jnp.int32(env.max_episode_steps - 1)))
+  s = step(s, jnp.zeros(7))
+  assert float(s.done) == 1.0 and float(s.info["truncation"]) == 1.0
+  assert float(s.reward) == 0.0
+  # success: reward 1, done, not truncated
+  s = reset(jax.random.PRNGKey(4))
+  d = _placed(env, s, (0.0, 0.0, 0.9), (0.0, 0.0, 0.9))
+  s = step(s.replace(pipeline_state=d), jnp.zeros(7))
+  assert float(s.metrics["success"]) == 1.0 and float(s.reward) == 1.0
+  assert float(s.done) == 1.0 and float(s.info["truncation"]) == 0.0
+
+
+def test_mjx_agrees_with_classic_mujoco(lift_fns):
+  """The MJX model is a real MuJoCo model: same ctrl sequence, same motion."""
+  env, reset, step, _, _ = lift_fns
+  s = reset(jax.random.PRNGKey(5))
+  # classic model with this episode's cube size
+  m = env.mj_model
+  size = np.asarray(s.info["cube_half"])
+  m.geom_size[env._cube_geom] = size
+  data = mujoco.MjData(m)
+  data.qpos[:] = np.asarray(s.pipeline_state.qpos)
+  data.qvel[:] = 0.0
+  mujoco.mj_forward(m, data)
+  a = jnp.array([0.4, 0.2, -0.6, 0.0, 0.0, 0.3, -1.0])
+  for t in range(8):
+    s = step(s, a if t < 6 else jnp.array([0, 0, 0, 0, 0, 0, 1.0]))
+    data.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
+    for _ in range(scene.SUBSTEPS):
+      mujoco.mj_step(m, data)
+  np.testing.assert_allclose(np.asarray(s.pipeline_state.qpos), data.qpos, atol=2e-3)
+  np.testing.assert_allclose(np.asarray(s.pipeline_state.xpos), data.xpos, atol=2e-3)
+  m.geom_size[env._cube_geom] = 0.021
+
+
+def test_rotations_round_trip():
+  key = jax.random.PRNGKey(0)
+  rv = jax.random.normal(key, (16, 3)) * 0.8
+  q = rot.axis_angle_to_quat(rv)
+  np.testing.assert_allclose(np.linalg.norm(np.asarray(q), axis=-1), 1.0, atol=1e-6)
+  m = rot.quat_to_mat(q)
+  e = rot.mat_to_euler_xyz(m)
+  rx = rot.axis_angle_to_quat(jnp.stack([e[:, 0], 0 * e[:, 0], 0 * e[:, 0]], -1))
+  ry = rot.axis_angle_to_quat(jnp.stack([0 * e[:, 1], e[:, 1], 0 * e[:, 1]], -1))
+  rz = rot.axis_angle_to_quat(jnp.stack([0 * e[:, 2], 0 * e[:, 2], e[:, 2]], -1))
+  back = rot.quat_to_mat(rot.quat_mul(rot.quat_mul(rx, ry), rz))
+  np.testing.assert_allclose(np.asarray(back), np.asarray(m), atol=1e-5)
