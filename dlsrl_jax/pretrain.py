@@ -351,7 +351,7 @@ def band_distance(success: float, band: tuple[float, float]) -> tuple[float, flo
 def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: pathlib.Path,
                  data_path: pathlib.Path, eval_batch: int = 200, save_every: int = 5000,
                  steps_per_call: int = 100, arch: dict | None = None,
-                 progress: bool = True) -> dict:
+                 progress: bool = True, command: str = "") -> dict:
     """Train, evaluate and save one base policy; returns its metadata."""
     demos = load_demonstrations(env_name, recipe, data_path)
     keep = np.asarray(demos["episode_success"], bool) if recipe.successful_only else None
@@ -372,7 +372,7 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
                  "successful_episodes": int(np.sum(demos["episode_success"])),
                  "training_pairs": int(len(obs)), "metadata": data_meta},
         "versions": {"jax": jax.__version__, "backend": jax.default_backend()},
-        "command": " ".join(["python -m dlsrl_jax.pretrain"] + sys.argv[1:]),
+        "command": command,
     }
 
     def save_partial(p: FrozenPolicy, steps_done: int):
@@ -503,6 +503,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> list[dict]:
     args = parse_args(argv)
+    command = " ".join(["python -m dlsrl_jax.pretrain"] + list(sys.argv[1:] if argv is None
+                                                              else argv))
     envs_list = list(ENV_NAMES) if args.env == "all" else [args.env]
     kinds = list(KINDS) if args.generator == "all" else [args.generator]
     flag_to_field = {"episodes": "episodes", "quality": "quality", "steps": "steps",
@@ -527,7 +529,7 @@ def main(argv=None) -> list[dict]:
                                         data_path=data_path, eval_batch=args.eval_batch,
                                         save_every=args.save_every,
                                         steps_per_call=args.steps_per_call,
-                                        progress=not args.no_progress))
+                                        progress=not args.no_progress, command=command))
     print("\nenv          generator   success  mean_len  loss_last")
     for m in results:
         print(f"{m['env']:<12} {m['generator']:<10} {m['eval']['success_rate']:>7.3f} "
