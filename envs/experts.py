@@ -33,36 +33,46 @@ class Operator(NamedTuple):
   grasp_offset: jax.Array  # (3,) m, added to the grasp point
   yaw_offset: jax.Array  # rad, added to the grasp yaw
   speed: jax.Array  # gain on position commands (1 = proficient)
-  noise: jax.Array  # std of gaussian action noise
-  hesitate_prob: jax.Array  # per-step probability of a zero action
-  drop_prob: jax.Array  # per-step probability of opening while carrying
+  noise: jax.Array  # std of white action noise
+  wobble: jax.Array  # amplitude of slow sinusoidal drift of the commands (curvy paths)
+  wobble_freq: jax.Array  # (3,) cycles per control step
+  wobble_phase: jax.Array  # (3,)
+  hesitate_frac: jax.Array  # fraction of the time spent in hesitation bursts (zero actions)
+  hesitate_phase: jax.Array
+  drop_prob: jax.Array  # per-step probability of opening the gripper while carrying
   hover: jax.Array  # approach height above the grasp point
 
 
 def clean_operator() -> Operator:
-  return Operator(grasp_offset=jnp.zeros(3), yaw_offset=jnp.zeros(()), speed=jnp.ones(()),
-                  noise=jnp.zeros(()), hesitate_prob=jnp.zeros(()), drop_prob=jnp.zeros(()),
-                  hover=jnp.full((), 0.07))
+  z = jnp.zeros(())
+  return Operator(grasp_offset=jnp.zeros(3), yaw_offset=z, speed=jnp.ones(()), noise=z,
+                  wobble=z, wobble_freq=jnp.zeros(3), wobble_phase=jnp.zeros(3),
+                  hesitate_frac=z, hesitate_phase=z, drop_prob=z, hover=jnp.full((), 0.07))
+
+
+# robomimic MH has 3 operator tiers ("better", "okay", "worse"); the mixture
+# weights and per-tier imperfection scales below are this port's choice.
+MH_TIER_PROBS = (0.5, 1 / 3, 1 / 6)
 
 
 def sample_operator(rng: jax.Array) -> Operator:
-  """An MH operator: 1/2 proficient, 1/3 average, 1/6 sloppy (robomimic MH tiers)."""
-  k_tier, k_off, k_yaw, k_speed, k_hover = jax.random.split(rng, 5)
-  tier = jax.random.choice(k_tier, 3, p=jnp.array([0.5, 1 / 3, 1 / 6]))
-  # per-tier scale of the imperfections: proficient, average, sloppy
-  off_scale = jnp.array([0.002, 0.006, 0.01])[tier]
-  yaw_scale = jnp.array([0.03, 0.12, 0.25])[tier]
-  speed_lo = jnp.array([0.8, 0.5, 0.35])[tier]
-  noise = jnp.array([0.05, 0.15, 0.3])[tier]
-  hesitate = jnp.array([0.01, 0.05, 0.12])[tier]
-  drop = jnp.array([0.0, 0.003, 0.01])[tier]
-  off = jax.random.uniform(k_off, (3,), minval=-1.0, maxval=1.0) * off_scale * jnp.array([1, 1, 0.5])
+  """An MH operator: proficient, average or sloppy (robomimic MH's three tiers)."""
+  ks = jax.random.split(rng, 8)
+  tier = jax.random.choice(ks[0], 3, p=jnp.asarray(MH_TIER_PROBS))
+  pick = lambda values: jnp.asarray(values)[tier]
+  off = jax.random.uniform(ks[1], (3,), minval=-1.0, maxval=1.0) * pick([0.002, 0.005, 0.008])
   return Operator(
-      grasp_offset=off,
-      yaw_offset=jax.random.uniform(k_yaw, (), minval=-1.0, maxval=1.0) * yaw_scale,
-      speed=jax.random.uniform(k_speed, (), minval=speed_lo, maxval=1.0),
-      noise=noise, hesitate_prob=hesitate, drop_prob=drop,
-      hover=jax.random.uniform(k_hover, (), minval=0.05, maxval=0.12),
+      grasp_offset=off * jnp.array([1.0, 1.0, 0.5]),
+      yaw_offset=jax.random.uniform(ks[2], (), minval=-1.0, maxval=1.0) * pick([0.03, 0.1, 0.2]),
+      speed=jax.random.uniform(ks[3], (), minval=pick([0.8, 0.55, 0.4]), maxval=1.0),
+      noise=pick([0.02, 0.05, 0.08]),
+      wobble=pick([0.05, 0.15, 0.3]),
+      wobble_freq=jax.random.uniform(ks[4], (3,), minval=0.01, maxval=0.06),
+      wobble_phase=jax.random.uniform(ks[5], (3,), minval=0.0, maxval=2 * jnp.pi),
+      hesitate_frac=pick([0.02, 0.08, 0.15]),
+      hesitate_phase=jax.random.uniform(ks[6], (), minval=0.0, maxval=2 * jnp.pi),
+      drop_prob=pick([0.0, 0.002, 0.006]),
+      hover=jax.random.uniform(ks[7], (), minval=0.05, maxval=0.12),
   )
 
 
@@ -214,11 +224,23 @@ def square_policy(obs, op: Operator):
 _POLICIES = {"lift_mjx": lift_policy, "can_mjx": can_policy, "square_mjx": square_policy}
 
 
-def _noisy(action, held, op: Operator, rng):
-  """Apply an operator's imperfections to a clean action."""
-  k_noise, k_hes, k_drop = jax.random.split(rng, 3)
-  noisy = action.at[:6].add(op.noise * jax.random.normal(k_noise, (6,)))
-  hesitate = jax.random.uniform(k_hes) < op.hesitate_prob
+def _noisy(action, held, op: Operator, step, rng):
+  """Apply an operator's imperfections to a clean action at control step `step`.
+
+  Slow drift and hesitation bursts are functions of the step and the
+  operator's phases (so they are temporally correlated without memory);
+  white noise and drops come from `rng`.
+  """
+  k_noise, k_drop = jax.random.split(rng)
+  t = step.astype(jnp.float32)
+  # drift proportional to the commanded motion: curvy paths that still converge
+  motion = jnp.clip(jnp.linalg.norm(action[:3]), 0.0, 1.0)
+  drift = op.wobble * motion * jnp.sin(2 * jnp.pi * op.wobble_freq * t + op.wobble_phase)
+  noisy = action.at[:3].add(drift).at[:6].add(op.noise * jax.random.normal(k_noise, (6,)))
+  # a burst of zero actions when a slow sinusoid exceeds the level giving
+  # `hesitate_frac` of the time above it
+  level = jnp.cos(jnp.pi * op.hesitate_frac)
+  hesitate = jnp.sin(2 * jnp.pi * 0.011 * t + op.hesitate_phase) > level
   noisy = jnp.where(hesitate, noisy.at[:6].set(0.0), noisy)
   drop = held & (jax.random.uniform(k_drop) < op.drop_prob)
   noisy = noisy.at[6].set(jnp.where(drop, -1.0, noisy[6]))
@@ -244,6 +266,6 @@ def make_expert(name: str, quality: str = "clean"):
     action, held = policy(state.obs, op)
     if quality == "clean":
       return action
-    return _noisy(action, held, op, rng)
+    return _noisy(action, held, op, state.info["steps"], rng)
 
   return expert
