@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         result = sweep.run_training(cfg, env, policy, out, progress=not args.no_progress)
-    except (FileExistsError, ValueError) as err:
+    except (FileExistsError, sweep.ResumeMismatchError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     for a in result.agents:

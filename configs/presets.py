@@ -49,8 +49,12 @@ PRESETS: dict[str, dict] = {
         initial_random_iterations=60,
         steps=80_000,
         buffer_size=100_000,
-        eval_every=10_000,
+        eval_every=20_000,
         eval_episodes=100,
+        # A few thousand updates fit a CPU budget, too few for alpha to fall from
+        # DSRL's 1.0 (Adam moves log alpha by about lr per update), while an
+        # entropy bonus of alpha x ~19 nats per chunk would outweigh the -1/step reward.
+        init_alpha=0.1,
     ),
 }
 

@@ -93,9 +93,22 @@ def truncate_metrics(path: str | pathlib.Path, max_env_steps: int) -> list[dict]
 # ----------------------------------------------------------------------------
 
 
+def _pack(tree: Any) -> dict[str, Any]:
+    """Leaves by flat index, without the zero-size ones (orbax cannot store those;
+    mjx.Data has some, e.g. `act` of a model without actuator activations)."""
+    return {str(i): x for i, x in enumerate(jax.tree.leaves(tree)) if np.size(x) > 0}
+
+
+def _unpack(like: Any, packed: dict[str, Any]) -> Any:
+    leaves, treedef = jax.tree.flatten(like)
+    out = [packed[str(i)] if np.size(x) > 0 else jnp.zeros(np.shape(x), x.dtype)
+           for i, x in enumerate(leaves)]
+    return jax.tree.unflatten(treedef, out)
+
+
 def _save_composite(path: pathlib.Path, tree: Any, meta: dict) -> None:
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
-        ckpt.save(path, args=ocp.args.Composite(state=ocp.args.StandardSave(tree),
+        ckpt.save(path, args=ocp.args.Composite(state=ocp.args.StandardSave(_pack(tree)),
                                                 meta=ocp.args.JsonSave(_jsonable(meta))), force=True)
 
 
@@ -131,14 +144,14 @@ def read_checkpoint_meta(path: str | pathlib.Path) -> dict:
 def restore(path: str | pathlib.Path, like: Any) -> tuple[Any, dict]:
     """(tree, meta) from `path`; `like` is a pytree of arrays (or ShapeDtypeStructs) to match."""
     path = _existing(pathlib.Path(path).resolve())
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, like)
+    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _pack(like))
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
         out = ckpt.restore(path, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
                                                          meta=ocp.args.JsonRestore()))
     # Re-create the arrays as ordinary (uncommitted) device arrays, like the ones the
     # compiled programs return; committed arrays would make jit compile a second time.
-    state = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), out["state"])
-    return state, out["meta"]
+    packed = {k: jnp.asarray(np.asarray(v)) for k, v in out["state"].items()}
+    return _unpack(like, packed), out["meta"]
 
 
 def _existing(path: pathlib.Path) -> pathlib.Path:

@@ -38,6 +38,10 @@ class NonFiniteLossError(FloatingPointError):
     """A loss became NaN/inf; raised on the host at the end of the interval."""
 
 
+class ResumeMismatchError(ValueError):
+    """--resume of a run folder made with other settings."""
+
+
 @dataclasses.dataclass(frozen=True)
 class AgentRun:
     name: str
@@ -118,11 +122,14 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
             (a.directory / "metrics.jsonl").exists() for a in agents)):
         raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or "
                               "choose another --out")
+    if cfg.resume and not resumed and any((a.directory / "metrics.jsonl").exists() for a in agents):
+        raise FileExistsError(f"--resume: {out_dir} holds metrics but no checkpoints/latest to continue "
+                              "from (a run with checkpoints off, or --algo=base, cannot be resumed)")
     if resumed:
         saved = io_lib.read_json(out_dir / "config.json")
         if saved.get("identity") != identity:
             diff = sorted(k for k in identity if saved.get("identity", {}).get(k) != identity[k])
-            raise ValueError(f"--resume: the run in {out_dir} was made with other settings "
+            raise ResumeMismatchError(f"--resume: the run in {out_dir} was made with other settings "
                              f"(differs in {diff}); resume with the same flags")
     io_lib.write_json(out_dir / "config.json", {
         "config": cfg.to_json(), "identity": identity, "agents": [

@@ -126,3 +126,14 @@ def test_learns_on_the_toy_task(tmp_path, algo):
     rows = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
     base, final = rows[0]["success_rate"], max(r["success_rate"] for r in rows[-2:])
     assert final >= base + 0.2, [r["success_rate"] for r in rows]
+
+
+def test_checkpoints_round_trip_zero_size_leaves(tmp_path):
+    """mjx.Data holds zero-size arrays (e.g. `act`); orbax alone refuses to save them."""
+    tree = {"a": jnp.arange(6.0).reshape(2, 3), "empty": jnp.zeros((4, 0)), "k": jnp.array(7, jnp.int32)}
+    io_lib.save_replacing(tmp_path / "ck", tree, {"n": 1})
+    io_lib.save_replacing(tmp_path / "ck", jax.tree.map(lambda x: x + 1, tree), {"n": 2})  # replaces
+    back, meta = io_lib.restore(tmp_path / "ck", tree)
+    assert meta == {"n": 2} and back["empty"].shape == (4, 0)
+    np.testing.assert_array_equal(np.asarray(back["a"]), np.arange(6.0).reshape(2, 3) + 1)
+    assert int(back["k"]) == 8 and back["k"].dtype == jnp.int32
