@@ -81,6 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
       "iterations); " + _preset_default("eval_every"))
     a("--eval-episodes", type=int, help="seeded evaluation episodes, in a separate env batch; "
       + _preset_default("eval_episodes"))
+    a("--eval-mode", default=d.eval_mode, help="agent latents at evaluation: 'sample' (drawn from "
+      "pi_theta, as the base policy draws z ~ N(0,I)) or 'mean' (the squashed means) (default: %(default)s)")
     a("--sweep", action="append", default=[], metavar="NAME=V1,V2,...",
       help="vmap a grid over float hyperparameters (repeatable): one of "
            f"{sorted(hp)}; e.g. --sweep lambda_inj=0,0.03,0.06,0.09")
@@ -100,7 +102,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         initial_random_iterations=args.initial_random_iterations, hidden_width=args.hidden_width,
         hidden_layers=args.hidden_layers, mapper_width=args.mapper_width, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
         sample_steps=args.sample_steps, policy_path=args.policy_path, eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes, resume=args.resume, checkpoints=not args.no_checkpoints,
+        eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, resume=args.resume, checkpoints=not args.no_checkpoints,
         sweep=config_lib.parse_sweep(args.sweep))
     for name in config_lib.FLOAT_HPARAMS:
         overrides[name] = getattr(args, name, None)

@@ -20,6 +20,7 @@ from configs import tasks as tasks_lib
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base")
 GENERATORS = ("diffusion", "flow")
+EVAL_MODES = ("sample", "mean")
 
 # name -> (allowed closed range, help). These are the sweepable floats.
 FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
@@ -63,6 +64,7 @@ class TrainConfig:
     policy_path: str | None = None  # a base-policy checkpoint; None = the shipped one
     eval_every: int = 10_000  # env steps between evaluations
     eval_episodes: int = 100
+    eval_mode: str = "sample"  # "sample": latents drawn from the actor; "mean": its squashed means
     out: str | None = None
     resume: bool = False
     checkpoints: bool = True
@@ -76,7 +78,7 @@ class TrainConfig:
     discount: float = 0.99
     init_alpha: float = 1.0
     target_entropy: float = 0.0
-    noise_magnitude: float = 1.0
+    noise_magnitude: float = 2.5
     reward_shift: float = -1.0
 
     # ---- derived quantities (static shapes of the compiled program) ----
@@ -167,6 +169,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown algo {cfg.algo!r}; known algos: {list(ALGOS)}")
     if cfg.generator not in GENERATORS:
         raise ValueError(f"unknown generator {cfg.generator!r}; allowed: {list(GENERATORS)}")
+    if cfg.eval_mode not in EVAL_MODES:
+        raise ValueError(f"unknown eval mode {cfg.eval_mode!r}; allowed: {list(EVAL_MODES)}")
     if cfg.preset not in presets_lib.PRESET_NAMES:
         raise ValueError(f"unknown preset {cfg.preset!r}; allowed: {list(presets_lib.PRESET_NAMES)} or auto")
     ints = {

@@ -292,8 +292,13 @@ def prior_latents(spec: AgentSpec, batch: int, key) -> Latents:
 
 
 def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
-    """f = A_omega(u) in its compact form (B, f_size) (Eq. 7)."""
-    return _mapper_net(spec).apply(mapper_params, u)
+    """f = A_omega(u) in its compact form (B, f_size) (Eq. 7), bounded to [-1, 1] by a tanh.
+
+    The bound keeps |delta| <= lambda_inj: Adam moves the small-init head by about
+    lr per step whatever the gradient scale, so an unbounded f grows fast while
+    Q_lat's f-gradient is still extrapolation.
+    """
+    return jnp.tanh(_mapper_net(spec).apply(mapper_params, u))
 
 
 def injection_delta(spec: AgentSpec, f_compact: jax.Array, lambda_inj) -> jax.Array:

@@ -251,7 +251,12 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         return states, metrics
 
     # ---- evaluation ---------------------------------------------------------
-    def evaluate_one(state: TrainState, hp: Hparams, gen_params, base: bool):
+    def evaluate_one(state: TrainState, hp: Hparams, gen_params, base):
+        """Success rate and mean length over the seeded eval episodes of one agent.
+
+        base (an unbatched traced bool): the frozen policy (z ~ N(0, I), no injection)
+        instead of the actor's deterministic latents; one compiled program serves both.
+        """
         k_reset, k_lat = jax.random.split(state.eval_key)
         env_state = jax.vmap(env.reset)(jax.random.split(k_reset, n_eval))
         zeros = jnp.zeros((n_eval,), jnp.float32)
@@ -264,12 +269,16 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
             env_state, alive, success, length, t, key = carry
             key, k = jax.random.split(key)
             obs = env_state.obs
-            if base:
-                lat = agent_lib.prior_latents(spec, n_eval, k)
-            else:
-                lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k, deterministic=True)
-            actions = agent_lib.generate_actions(spec, policy, gen_params, state.params.mapper, hp, obs,
-                                                 lat, inject_mask)
+            prior = agent_lib.prior_latents(spec, n_eval, k)
+            z, delta = prior.z, None
+            if spec.learns:
+                lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k,
+                                              deterministic=cfg.eval_mode == "mean")
+                z = jnp.where(base, prior.z, lat.z)
+                if spec.learns_u:
+                    f = agent_lib.adapter_features(spec, state.params.mapper, lat.u)
+                    delta = jnp.where(base, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj))
+            actions = policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
             env_state, chunk = execute_chunk(env, env_state, actions, alive, hp.reward_shift)
             success = jnp.maximum(success, chunk["success"])
             length = length + chunk["steps"]
@@ -280,19 +289,29 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         _, _, success, length, _, _ = jax.lax.while_loop(cond, body, carry)
         return dict(success_rate=jnp.mean(success), episode_length=jnp.mean(length))
 
+    def evaluate_any(states, hp, gen_params, base):
+        return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base))(states, hp)
+
+    evaluate_jit = jax.jit(evaluate_any)
+
     def evaluate(states, hp, gen_params):
-        return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base=not spec.learns))(states, hp)
+        """The agents' own policies (the frozen one for algo=base)."""
+        return evaluate_jit(states, hp, gen_params, jnp.asarray(not spec.learns))
 
     def evaluate_base(states, hp, gen_params):
-        return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base=True))(states, hp)
+        """The frozen base policy, on the same seeded episodes (same compiled program)."""
+        return evaluate_jit(states, hp, gen_params, jnp.asarray(True))
+
+    evaluate._cache_size = evaluate_jit._cache_size  # the compile counter the tests read
+    evaluate_base._cache_size = evaluate_jit._cache_size
 
     return Programs(
         spec=spec, iterations_per_interval=iters, warmup_iterations=warmup,
         env_steps_per_iteration=n_envs * horizon,
         init=jax.jit(jax.vmap(init_one)),
         train_interval=jax.jit(train_interval, donate_argnums=(0,)),
-        evaluate=jax.jit(evaluate),
-        evaluate_base=jax.jit(evaluate_base),
+        evaluate=evaluate,
+        evaluate_base=evaluate_base,
     )
 
 

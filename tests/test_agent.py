@@ -50,8 +50,11 @@ def _all_zero(tree):
 
 
 def _scale_mapper(params, factor=300.0):
-    """Blow up the mapper's small-init head so that delta is not negligible."""
-    return jax.tree.map(lambda x: x * factor, params)
+    """Blow up the mapper's small-init head (its last Dense) so that delta is not negligible."""
+    layers = params["params"]
+    head = max((k for k in layers if k.startswith("Dense_")), key=lambda k: int(k.split("_")[1]))
+    scaled = {**layers, head: jax.tree.map(lambda x: x * factor, layers[head])}
+    return {**params, "params": scaled}
 
 
 @pytest.mark.parametrize("algo", ["dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac"])
@@ -91,6 +94,8 @@ def test_latent_shapes_and_bounds(policy):
     # one residual shared by the N_a action tokens, small at initialisation
     np.testing.assert_array_equal(np.asarray(delta[:, 0]), np.asarray(delta[:, -1]))
     assert float(jnp.max(jnp.abs(f))) < 0.05
+    big = A.adapter_features(spec, _scale_mapper(params.mapper, 1e5), lat.u)
+    assert float(jnp.max(jnp.abs(big))) <= 1.0  # f is bounded: |delta| <= lambda_inj
 
 
 def test_squashed_gaussian_log_density():
