@@ -83,6 +83,16 @@ def build_chunks(observations: np.ndarray, actions: np.ndarray, episode_ends: np
     return np.concatenate(obs_out), actions[idx]
 
 
+def finite_episodes(demos: dict) -> np.ndarray:
+    """(E,) bool: episodes whose observations and actions are all finite."""
+    ends = np.asarray(demos["episode_ends"], np.int64)
+    row_ok = (np.isfinite(demos["observations"]).all(axis=1)
+              & np.isfinite(demos["actions"]).all(axis=1))
+    bad_prefix = np.concatenate([[0], np.cumsum(~row_ok)])
+    starts = np.concatenate([[0], ends[:-1]])
+    return bad_prefix[ends] - bad_prefix[starts] == 0
+
+
 def default_data_path(env_name: str, recipe: PretrainRecipe,
                       data_dir: pathlib.Path = DEFAULT_DATA_DIR) -> pathlib.Path:
     return data_dir / f"{env_name}_{recipe.quality}_{recipe.episodes}ep_seed{recipe.data_seed}.npz"
@@ -354,7 +364,12 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
                  progress: bool = True, command: str = "") -> dict:
     """Train, evaluate and save one base policy; returns its metadata."""
     demos = load_demonstrations(env_name, recipe, data_path)
-    keep = np.asarray(demos["episode_success"], bool) if recipe.successful_only else None
+    finite = finite_episodes(demos)
+    if not finite.all():
+        print(f"warning: {env_name} demonstrations {data_path}: dropping {int((~finite).sum())} "
+              f"episode(s) with NaN/inf (indices {np.flatnonzero(~finite)[:10].tolist()}): a "
+              "physics blow-up in the data; report it to the envs owner.", flush=True)
+    keep = finite & np.asarray(demos["episode_success"], bool) if recipe.successful_only else finite
     arch = dict(arch or {})
     horizon = arch.get("horizon", 4)
     obs, chunks = build_chunks(demos["observations"], demos["actions"], demos["episode_ends"],
@@ -370,6 +385,7 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
         "data": {"path": str(data_path), "sha256": file_sha256(data_path),
                  "episodes": int(len(demos["episode_ends"])),
                  "successful_episodes": int(np.sum(demos["episode_success"])),
+                 "dropped_nonfinite_episodes": np.flatnonzero(~finite).tolist(),
                  "training_pairs": int(len(obs)), "metadata": data_meta},
         "versions": {"jax": jax.__version__, "backend": jax.default_backend()},
         "command": command,

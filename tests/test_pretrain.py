@@ -48,6 +48,15 @@ def test_build_chunks_respects_episode_boundaries():
         pretrain.build_chunks(obs, actions, np.array([3, 6]), 4)  # ends do not cover T
 
 
+def test_finite_episodes_flags_blown_up_episodes():
+    obs, actions, ends = synthetic_demos(num_episodes=3, length=5)
+    obs[7, 2] = np.nan  # inside episode 1
+    actions[14, 0] = np.inf  # last step of episode 2
+    mask = pretrain.finite_episodes({"observations": obs, "actions": actions,
+                                     "episode_ends": ends})
+    np.testing.assert_array_equal(mask, [True, False, False])
+
+
 @pytest.mark.parametrize("kind", ["diffusion", "flow"])
 def test_tiny_pretraining_lowers_loss_and_fits_actions(kind):
     obs, actions, ends = synthetic_demos()
