@@ -20,6 +20,7 @@ on the chunk size.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import sys
@@ -50,6 +51,14 @@ def _episode_fn(env, policy):
   return episode
 
 
+@functools.lru_cache(maxsize=None)
+def _runner(env_name: str, quality: str):
+  """(env, jitted vmapped episode function), compiled once per process and batch size."""
+  env = envs.make(env_name)
+  policy = envs.expert(env_name, quality)
+  return env, jax.jit(jax.vmap(_episode_fn(env, policy)))
+
+
 def collect(env_name: str, episodes: int, quality: str = "clean", seed: int = 0,
             chunk: int = 16, progress: bool = True) -> dict:
   """Roll out `episodes` expert episodes; returns the .npz arrays as a dict."""
@@ -61,9 +70,7 @@ def collect(env_name: str, episodes: int, quality: str = "clean", seed: int = 0,
     raise ValueError(f"episodes must be >= 1, got {episodes}")
   if chunk < 1:
     raise ValueError(f"chunk must be >= 1, got {chunk}")
-  env = envs.make(env_name)
-  policy = envs.expert(env_name, quality)
-  run = jax.jit(jax.vmap(_episode_fn(env, policy)))
+  env, run = _runner(env_name, quality)
   base = jax.random.PRNGKey(seed)
   chunk = min(chunk, episodes)
   obs_list, act_list, ends, success = [], [], [], []

@@ -185,7 +185,10 @@ class HandTaskEnv(Env):
                             jnp.array([scene.FINGER_RANGE, -scene.FINGER_RANGE])])
     sys = self._model(info)
     d = mjx.make_data(sys, impl="jax").replace(qpos=qpos, ctrl=ctrl)
-    d = mjx.forward(sys, d)
+    # kinematics only (positions, frames): all the observation and the success
+    # predicate need; the first step runs the full physics pipeline.  Much
+    # cheaper to compile and run than mjx.forward.
+    d = mjx.kinematics(sys, d)
     eef = self.eef_pos(d)
     info.update(
         steps=jnp.zeros((), jnp.int32),

@@ -39,11 +39,12 @@ def test_episode_boundaries_and_success(lift_demos):
   assert np.all(d["episode_success"])  # clean expert
   # episodes end at success: the last kept step lifted the cube, earlier ones did not
   env = envs.make("lift_mjx")
+  reset = jax.jit(env.reset)
   starts = np.concatenate([[0], ends[:-1]])
   for i, (s, e) in enumerate(zip(starts, ends)):
     # first observation is the reset observation of episode i's key
     k_reset, _ = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(11), i))
-    np.testing.assert_allclose(d["observations"][s], np.asarray(env.reset(k_reset).obs),
+    np.testing.assert_allclose(d["observations"][s], np.asarray(reset(k_reset).obs),
                                atol=1e-6)
     assert np.all(d["observations"][s:e, 2] <= 0.84 + 1e-6)  # cube z before each action
   assert np.all(np.abs(d["actions"]) <= 1.0)

@@ -61,21 +61,36 @@ def test_interface_shapes_and_dtypes(all_envs, name):
 
 
 @pytest.fixture(scope="module")
-def lift_fns(all_envs):
+def reset_batches(all_envs):
+  """Per env: 64 reset states from one jitted vmapped reset (one compilation)."""
+  keys = jax.random.split(jax.random.PRNGKey(3), 64)
+  out = {}
+  for n, e in all_envs.items():
+    vreset = jax.jit(jax.vmap(e.reset))
+    out[n] = (keys, vreset(keys), vreset)
+  return out
+
+
+def _index(tree, i):
+  return jax.tree.map(lambda x: x[i], tree)
+
+
+@pytest.fixture(scope="module")
+def lift_fns(all_envs, reset_batches):
   env = all_envs["lift_mjx"]
-  return env, jax.jit(env.reset), jax.jit(env.step), jax.jit(jax.vmap(env.reset)), jax.jit(
-      jax.vmap(env.step))
+  keys, states, _ = reset_batches["lift_mjx"]
+  reset = lambda i: _index(states, i)  # reset state of keys[i]
+  return env, reset, jax.jit(env.step), jax.jit(jax.vmap(env.step))
 
 
 def test_batch_equals_single_runs(lift_fns):
-  env, reset, step, vreset, vstep = lift_fns
-  keys = jax.random.split(jax.random.PRNGKey(1), 3)
+  env, reset, step, vstep = lift_fns
   actions = jax.random.uniform(jax.random.PRNGKey(2), (2, 3, 7), minval=-1, maxval=1)
-  batch = vreset(keys)
+  batch = jax.tree.map(lambda *x: jnp.stack(x), *[reset(i) for i in range(3)])
   for t in range(2):
     batch = vstep(batch, actions[t])
   for i in range(3):
-    single = reset(keys[i])
+    single = reset(i)
     for t in range(2):
       single = step(single, actions[t, i])
     np.testing.assert_allclose(np.asarray(batch.obs[i]), np.asarray(single.obs), atol=1e-5)
@@ -83,27 +98,30 @@ def test_batch_equals_single_runs(lift_fns):
                                np.asarray(single.pipeline_state.qpos), atol=1e-5)
 
 
-def test_same_key_same_trajectory_bitwise(lift_fns):
-  env, reset, step, vreset, vstep = lift_fns
+def test_same_key_same_trajectory_bitwise(lift_fns, reset_batches):
+  env, reset, step, vstep = lift_fns
   a = jnp.array([0.3, -0.2, -0.5, 0.1, 0.0, 0.4, 1.0])
+  # reset itself: same key, same state, bit for bit
+  keys, states, vreset = reset_batches["lift_mjx"]
+  again = vreset(keys)
+  np.testing.assert_array_equal(np.asarray(again.obs), np.asarray(states.obs))
 
-  def run(key):
-    s = reset(key)
+  def run(i):
+    s = reset(i)
     obs = [s.obs]
     for _ in range(3):
       s = step(s, a)
       obs.append(s.obs)
     return np.stack([np.asarray(o) for o in obs])
 
-  k = jax.random.PRNGKey(7)
-  np.testing.assert_array_equal(run(k), run(k))
-  assert not np.array_equal(run(k), run(jax.random.PRNGKey(8)))
+  np.testing.assert_array_equal(run(7), run(7))
+  assert not np.array_equal(run(7), run(8))
 
 
 @pytest.mark.parametrize("name", envs.ENV_NAMES)
-def test_reset_within_spawn_ranges(all_envs, name):
+def test_reset_within_spawn_ranges(all_envs, reset_batches, name):
   env = all_envs[name]
-  states = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(3), 64))
+  _, states, _ = reset_batches[name]
   p = np.asarray(states.pipeline_state.xpos[:, env._obj_id])
   q = np.asarray(states.pipeline_state.xquat[:, env._obj_id])
   yaw = 2 * np.arctan2(q[:, 3], q[:, 0])
@@ -126,7 +144,7 @@ def test_reset_within_spawn_ranges(all_envs, name):
   np.testing.assert_allclose(np.asarray(states.obs[:, -2:]), [[0.04, -0.04]] * 64, atol=1e-6)
 
 
-def _placed(env, state, obj_pos, eef_pos):
+def _placed_impl(env, state, obj_pos, eef_pos):
   """A state with the object at obj_pos (upright) and the eef at eef_pos."""
   d = state.pipeline_state
   qpos = d.qpos.at[env._obj_qadr:env._obj_qadr + 7].set(
@@ -134,8 +152,19 @@ def _placed(env, state, obj_pos, eef_pos):
   origin = jnp.asarray(eef_pos) + jnp.array([0.0, 0.0, scene.EEF_OFFSET])
   qpos = qpos.at[env._slide_adr].set(origin - env._base_pos0)
   qpos = qpos.at[env._hinge_adr].set(0.0)
-  d = mjx.forward(env._model(state.info), d.replace(qpos=qpos))
-  return d
+  return mjx.kinematics(env._model(state.info), d.replace(qpos=qpos))
+
+
+@pytest.fixture(scope="module")
+def placers(all_envs, reset_batches):
+  """Per env: a reset state and jitted (state, obj_pos, eef_pos) -> (data, success)."""
+  out = {}
+  for name, env in all_envs.items():
+    def place(state, obj_pos, eef_pos, env=env):
+      d = _placed_impl(env, state, obj_pos, eef_pos)
+      return d, env._success(d, state.info)
+    out[name] = (_index(reset_batches[name][1], 0), jax.jit(place))
+  return out
 
 
 @pytest.mark.parametrize("name,obj,eef,expected", [
@@ -150,24 +179,23 @@ def _placed(env, state, obj_pos, eef_pos):
     ("square_mjx", (0.30, 0.1, 0.83), (0.35, 0.1, 0.84), 0.0),  # beside the peg
     ("square_mjx", (0.23, 0.1, 0.83), (0.23, 0.1, 0.84), 0.0),  # gripper at the nut centre
 ])
-def test_success_predicates(all_envs, name, obj, eef, expected):
-  env = all_envs[name]
-  state = env.reset(jax.random.PRNGKey(0))
-  d = _placed(env, state, obj, eef)
-  assert float(env._success(d, state.info)) == expected
+def test_success_predicates(placers, name, obj, eef, expected):
+  state, place = placers[name]
+  _, success = place(state, jnp.asarray(obj), jnp.asarray(eef))
+  assert float(success) == expected
 
 
-def test_done_reward_and_truncation_follow_success_and_horizon(lift_fns):
-  env, reset, step, _, _ = lift_fns
-  s = reset(jax.random.PRNGKey(4))
+def test_done_reward_and_truncation_follow_success_and_horizon(lift_fns, placers):
+  env, reset, step, _ = lift_fns
+  s = reset(4)
   # at the last step of the horizon without success: done and truncated
   s = s.replace(info=dict(s.info, steps=jnp.int32(env.max_episode_steps - 1)))
   s = step(s, jnp.zeros(7))
   assert float(s.done) == 1.0 and float(s.info["truncation"]) == 1.0
   assert float(s.reward) == 0.0
   # success: reward 1, done, not truncated
-  s = reset(jax.random.PRNGKey(4))
-  d = _placed(env, s, (0.0, 0.0, 0.9), (0.0, 0.0, 0.9))
+  s = reset(4)
+  d, _ = placers["lift_mjx"][1](s, jnp.array([0.0, 0.0, 0.9]), jnp.array([0.0, 0.0, 0.9]))
   s = step(s.replace(pipeline_state=d), jnp.zeros(7))
   assert float(s.metrics["success"]) == 1.0 and float(s.reward) == 1.0
   assert float(s.done) == 1.0 and float(s.info["truncation"]) == 0.0
@@ -175,8 +203,8 @@ def test_done_reward_and_truncation_follow_success_and_horizon(lift_fns):
 
 def test_mjx_agrees_with_classic_mujoco(lift_fns):
   """The MJX model is a real MuJoCo model: same ctrl sequence, same motion."""
-  env, reset, step, _, _ = lift_fns
-  s = reset(jax.random.PRNGKey(5))
+  env, reset, step, _ = lift_fns
+  s = reset(5)
   # classic model with this episode's cube size
   m = env.mj_model
   size = np.asarray(s.info["cube_half"])
