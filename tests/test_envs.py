@@ -60,6 +60,17 @@ def test_interface_shapes_and_dtypes(all_envs, name):
     assert isinstance(st.pipeline_state, mjx.Data)
 
 
+def test_brax_training_wrappers_accept_the_env(all_envs):
+  """brax's Vmap/Episode/AutoReset wrappers trace reset and step unchanged."""
+  from brax.envs.wrappers import training
+  env = training.wrap(all_envs["can_mjx"], episode_length=300, action_repeat=1)
+  keys = jax.random.split(jax.random.PRNGKey(0), 4)
+  s = jax.eval_shape(env.reset, keys)
+  s2 = jax.eval_shape(env.step, s, jax.ShapeDtypeStruct((4, 7), jnp.float32))
+  assert s2.obs.shape == (4, 23) and s2.done.shape == (4,)
+  assert s2.metrics["success"].shape == (4,)
+
+
 @pytest.fixture(scope="module")
 def reset_batches(all_envs):
   """Per env: 64 reset states from one jitted vmapped reset (one compilation)."""
@@ -236,3 +247,50 @@ def test_rotations_round_trip():
   rz = rot.axis_angle_to_quat(jnp.stack([0 * e[:, 2], 0 * e[:, 2], e[:, 2]], -1))
   back = rot.quat_to_mat(rot.quat_mul(rot.quat_mul(rx, ry), rz))
   np.testing.assert_allclose(np.asarray(back), np.asarray(m), atol=1e-5)
+
+
+@pytest.mark.slow
+def test_grasp_holds_through_200_steps_of_carrying(all_envs):
+  """Lift the cube with the expert, then carry it around for 200 steps."""
+  env = all_envs["lift_mjx"]
+  pol = envs.expert("lift_mjx", "clean")
+
+  def episode(key):
+    s = env.reset(key)
+
+    def body(s, t):
+      wiggle = 0.3 * jnp.array([jnp.cos(t / 10.0), jnp.sin(t / 10.0), 0.2 * jnp.sin(t / 7.0),
+                                0.0, 0.0, 0.2 * jnp.sin(t / 5.0), 1.0])
+      a = jnp.where(t < 30, pol(s, key), wiggle)
+      s = env.step(s, a)
+      return s, (s.obs[0:3] - s.obs[10:13], s.obs[2])
+
+    _, (rel, z) = jax.lax.scan(body, s, jnp.arange(230))
+    return rel, z
+
+  rel, z = jax.device_get(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(0), 4)))
+  assert np.all(np.isfinite(rel))
+  drift = np.abs(rel[:, 30:] - rel[:, 30:31]).max(axis=(1, 2))
+  assert np.all(drift < 0.015), drift  # measured ~0.010 (slow creep of soft contacts)
+  assert np.all(z[:, 30:] > 0.88)  # never dropped
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", envs.ENV_NAMES)
+def test_random_actions_stay_finite_and_bounded(all_envs, name):
+  env = all_envs[name]
+
+  def episode(key):
+    s = env.reset(key)
+
+    def body(s, k):
+      s = env.step(s, jax.random.uniform(k, (7,), minval=-1.0, maxval=1.0))
+      return s, (s.obs, s.pipeline_state.qvel)
+
+    _, out = jax.lax.scan(body, s, jax.random.split(key, 200))
+    return out
+
+  obs, qvel = jax.device_get(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(1), 8)))
+  assert np.all(np.isfinite(obs)) and np.all(np.isfinite(qvel))
+  assert np.abs(qvel).max() < 100.0  # no interpenetration blow-ups
+  assert np.all(obs[..., 2] > 0.7) and np.all(obs[..., 2] < 1.5)  # object stays in the scene
