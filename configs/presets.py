@@ -55,6 +55,12 @@ PRESETS: dict[str, dict] = {
         # DSRL's 1.0 (Adam moves log alpha by about lr per update), while an
         # entropy bonus of alpha x ~19 nats per chunk would outweigh the -1/step reward.
         init_alpha=0.1,
+        alpha_lr=3e-3,
+        # Value propagation: a success at the end of a Lift episode reaches the
+        # first chunks only through ~60 TD backups, each paced by the target net
+        # (tau 0.005 -> ~200 updates per backup: 12k updates, several CPU hours).
+        tau=0.05,
+        critic_lr=1e-3,
     ),
 }
 

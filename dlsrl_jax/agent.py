@@ -172,8 +172,10 @@ class MLP(nn.Module):
 
 
 def _actor_net(spec: AgentSpec) -> MLP:
+    # Small head: at initialisation the means are ~0 and the log-stds ~0, so the
+    # actor starts at the base policy's noise (see _squashed_gaussian's offset).
     out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u)
-    return MLP(spec.hidden_width, spec.hidden_layers, out)
+    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=1e-2)
 
 
 def _mapper_net(spec: AgentSpec) -> MLP:
@@ -229,8 +231,13 @@ def q_lat_values(spec: AgentSpec, params, obs: jax.Array, z: jax.Array,
 
 
 def _squashed_gaussian(key, mean, log_std, scale, deterministic: bool):
-    """x = scale * tanh(mean + std * eps); returns (x, log density of x) summed over dims."""
-    log_std = jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+    """x = scale * tanh(mean + std * eps); returns (x, log density of x) summed over dims.
+
+    The pre-tanh std is exp(log_std) / scale: a zero network output then gives
+    x = scale tanh(eps / scale) ~ eps for |eps| < scale, i.e. about N(0, 1), the
+    base policy's own noise distribution (at scale 1 this is the usual SAC actor).
+    """
+    log_std = jnp.clip(log_std - jnp.log(scale), LOG_STD_MIN, LOG_STD_MAX)
     eps = jnp.zeros_like(mean) if deterministic else jax.random.normal(key, mean.shape)
     pre = mean + jnp.exp(log_std) * eps
     gauss_logp = -0.5 * jnp.square(eps) - log_std - 0.5 * math.log(2 * math.pi)

@@ -78,6 +78,16 @@ def test_update_step_shapes_and_finite(policy, algo):
         assert m["distill_loss"] == 0.0
 
 
+def test_initial_actor_draws_the_base_policys_noise(policy):
+    """At initialisation z ~ m tanh(N(0, 1/m^2)) ~ N(0, I): the agent starts at the base policy."""
+    spec = _spec(policy, "dlsrl")
+    hp = _hp(noise_magnitude=2.5)
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (512, OBS))
+    z = A.actor_latents(spec, params.actor, hp, obs, jax.random.PRNGKey(2)).z
+    assert abs(float(jnp.mean(z))) < 0.05 and 0.85 < float(jnp.std(z)) < 1.05
+
+
 def test_latent_shapes_and_bounds(policy):
     spec = _spec(policy, "dlsrl")
     hp = _hp(noise_magnitude=0.5)
@@ -99,11 +109,11 @@ def test_latent_shapes_and_bounds(policy):
 
 
 def test_squashed_gaussian_log_density():
-    """log p(z) of z = m tanh(x), x ~ N(mu, s^2): change of variables, checked directly."""
+    """log p(z) of z = m tanh(x), x ~ N(mu, (e^log_std / m)^2): change of variables, checked directly."""
     mean, log_std, m = jnp.array([[0.3, -1.2]]), jnp.array([[-0.5, 0.2]]), 2.0
     z, logp = A._squashed_gaussian(jax.random.PRNGKey(0), mean, log_std, jnp.float32(m), False)
     x = jnp.arctanh(z / m)
-    s = jnp.exp(log_std)
+    s = jnp.exp(log_std) / m  # pre-tanh std: a zero net output gives z ~ N(0, 1) near 0
     direct = jnp.sum(-0.5 * ((x - mean) / s) ** 2 - jnp.log(s) - 0.5 * math.log(2 * math.pi)
                      - jnp.log(m * (1 - jnp.tanh(x) ** 2)), axis=-1)
     np.testing.assert_allclose(np.asarray(logp), np.asarray(direct), rtol=1e-4, atol=1e-4)
