@@ -92,7 +92,33 @@ def build_parser() -> argparse.ArgumentParser:
       "folder) from its latest checkpoint")
     a("--no-checkpoints", action="store_true", help="write no orbax checkpoints")
     a("--no-progress", action="store_true", help="no progress bar")
+    g = p.add_argument_group("devices and hosts (dlsrl_jax/distributed.py)")
+    g.add_argument("--devices", type=int, default=0, help="devices to spread the run over, in "
+                   "[1, number of devices]; 0 = all (a sweep uses the largest count that divides its "
+                   "agents) (default: %(default)s)")
+    g.add_argument("--shard", default="agents", help="what is split over the devices: 'agents' "
+                   "(the vmapped agents of a sweep) or 'envs' (one large run: training envs and replay "
+                   "split, networks replicated, gradients averaged) (default: %(default)s)")
+    g.add_argument("--coordinator", default=None, help="multi-host: host:port of process 0 "
+                   "(or env DLSRL_COORDINATOR_ADDRESS); omit on one host")
+    g.add_argument("--num-processes", type=int, default=None, help="multi-host: number of "
+                   "processes, >= 1 (or env DLSRL_NUM_PROCESSES)")
+    g.add_argument("--process-id", type=int, default=None, help="multi-host: this process's "
+                   "index in [0, num_processes) (or env DLSRL_PROCESS_ID)")
     return p
+
+
+def cluster_from_args(args: argparse.Namespace):
+    """Flags override the DLSRL_* environment variables."""
+    from dlsrl_jax import distributed
+
+    env = distributed.ClusterConfig.from_env()
+    cluster = distributed.ClusterConfig(
+        coordinator_address=args.coordinator or env.coordinator_address,
+        num_processes=args.num_processes if args.num_processes is not None else env.num_processes,
+        process_id=args.process_id if args.process_id is not None else env.process_id)
+    cluster.validate()
+    return cluster
 
 
 def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
@@ -145,8 +171,15 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config_from_args(args)
         out = pathlib.Path(args.out) if args.out else default_out(cfg)
         cfg = dataclasses.replace(cfg, out=str(out))
+        cluster = cluster_from_args(args)
+        if args.devices < 0:
+            raise ValueError(f"--devices={args.devices}: must be >= 0 (0 = all devices)")
+        from dlsrl_jax import distributed
+        if args.shard not in distributed.LAYOUTS:
+            raise ValueError(f"--shard={args.shard!r}: choose one of {distributed.LAYOUTS}")
     except ValueError as err:
         parser.error(str(err))
+    distributed.initialize(cluster)
 
     from dlsrl_jax import generator
 
@@ -167,7 +200,14 @@ def main(argv: list[str] | None = None) -> int:
     from dlsrl_jax import sweep
 
     try:
-        result = sweep.run_training(cfg, env, policy, out, progress=not args.no_progress)
+        num_agents = len(sweep.enumerate_agents(cfg, pathlib.Path(out)))
+        placement = distributed.plan_placement(num_agents, cfg.num_envs, devices=args.devices or None,
+                                               layout=args.shard)
+        result = sweep.run_training(cfg, env, policy, out, progress=not args.no_progress,
+                                    placement=placement)
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     except (FileExistsError, sweep.ResumeMismatchError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

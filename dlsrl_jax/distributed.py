@@ -187,3 +187,99 @@ def to_host(tree: Any) -> Any:
 
         return multihost_utils.process_allgather(tree, tiled=True)
     return jax.tree.map(np.asarray, jax.device_get(tree))
+
+
+# ----------------------------------------------------------------------------
+# Placing a run's training state on a mesh
+# ----------------------------------------------------------------------------
+
+LAYOUTS = ("agents", "envs")
+
+
+def largest_divisor_at_most(n: int, limit: int) -> int:
+    """The largest d <= limit that divides n (1 when n or limit is 1)."""
+    for d in range(min(n, limit), 0, -1):
+        if n % d == 0:
+            return d
+    return 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Placement:
+    """How a run's arrays are laid out over devices.
+
+    layout "agents": the leading agent axis of the training state and of the
+    stacked hyperparameters is split over the mesh (a sweep; no collectives).
+    layout "envs": every agent's training envs and replay rows (axis 1 of the
+    env state and of the buffer) are split over the mesh, networks and
+    optimiser states are replicated; XLA's SPMD partitioner then averages
+    the minibatch gradients across devices inside the compiled step.
+    """
+
+    mesh: Mesh
+    layout: str
+
+    @property
+    def num_devices(self) -> int:
+        return self.mesh.size
+
+    def _env_axis(self) -> NamedSharding:
+        return NamedSharding(self.mesh, PartitionSpec(None, DATA_AXIS))
+
+    def place_state(self, states: Any) -> Any:
+        """Places a stacked TrainState (leading agent axis) on the mesh."""
+        if self.layout == "agents":
+            return shard_leading_axis(states, self.mesh, AGENT_AXIS)
+        env_split = self._env_axis()
+        whole = replicated_sharding(self.mesh)
+
+        def split_axis1(x):
+            if np.ndim(x) >= 2 and np.shape(x)[1] % self.mesh.size == 0 and np.shape(x)[1] > 0:
+                return jax.device_put(x, env_split)
+            return jax.device_put(x, whole)
+
+        env_state = jax.tree.map(split_axis1, states.env_state)
+        buffer = jax.tree.map(split_axis1, states.buffer)
+        rest = states.replace(env_state=None, buffer=None)
+        rest = replicate(rest, self.mesh)
+        return rest.replace(env_state=env_state, buffer=buffer)
+
+    def place_hparams(self, hp: Any) -> Any:
+        if self.layout == "agents":
+            return shard_leading_axis(hp, self.mesh, AGENT_AXIS)
+        return replicate(hp, self.mesh)
+
+    def place_shared(self, tree: Any) -> Any:
+        """The frozen generator's params: a full copy on every device."""
+        return replicate(tree, self.mesh)
+
+
+def plan_placement(num_agents: int, num_envs: int, *, devices: int | None = None,
+                   layout: str = "agents") -> Placement | None:
+    """Chooses the mesh for a run; None means plain one-device execution.
+
+    `devices` None or 0: all devices; with layout "agents" and an agent
+    count that does not divide, the largest divisor of the agent count is
+    used (a single run on a multi-GPU host then stays on one device unless
+    layout "envs" is asked for). An explicit `devices` must divide the
+    sharded axis, else a ValueError says what would.
+    """
+    if layout not in LAYOUTS:
+        raise ValueError(f"--shard={layout!r}: choose one of {LAYOUTS}")
+    available = select_devices(devices)
+    explicit = devices not in (None, 0)
+    size = num_agents if layout == "agents" else num_envs
+    what = "agents (seeds x sweep settings)" if layout == "agents" else "--num-envs"
+    n = len(available)
+    if explicit:
+        if size % n:
+            raise ValueError(
+                f"{what}={size} cannot be split evenly over --devices={n}; choose a "
+                f"device count that divides {size}"
+                + (" or --shard=envs for one large run" if layout == "agents" else ""))
+    else:
+        n = largest_divisor_at_most(size, n)
+    if n == 1:
+        return None
+    axis = AGENT_AXIS if layout == "agents" else DATA_AXIS
+    return Placement(mesh=make_mesh(available[:n], axis), layout=layout)

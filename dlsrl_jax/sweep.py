@@ -28,6 +28,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from configs.train import TrainConfig
+from dlsrl_jax import distributed
 from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
@@ -99,11 +100,15 @@ class RunResult:
 
 
 def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, progress: bool = True,
-                 stop_after_intervals: int | None = None) -> RunResult:
+                 stop_after_intervals: int | None = None,
+                 placement: distributed.Placement | None = None) -> RunResult:
     """Train every agent of `cfg`, writing each run folder; see io.py for the layout.
 
     stop_after_intervals: stop (as if interrupted) after that many training
     intervals of this call; used to test resume.
+    placement: how the state is spread over devices (dlsrl_jax.distributed;
+    None: one device). The same compiled program runs either way; XLA
+    partitions it from the shardings of its inputs.
     """
     out_dir = pathlib.Path(out_dir)
     agents = enumerate_agents(cfg, out_dir)
@@ -154,8 +159,12 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         time_offset = float(meta["wall_time"])
         for a in agents:
             rows[a.name] = io_lib.truncate_metrics(a.directory / "metrics.jsonl", int(meta["env_steps"]))
+        if placement is not None:
+            states, hp, gen_params = _place(placement, states, hp, gen_params)
     else:
         states = programs.init(keys, hp)
+        if placement is not None:
+            states, hp, gen_params = _place(placement, states, hp, gen_params)
         done_intervals, best, time_offset = 0, {a.name: -1.0 for a in agents}, 0.0
         base_eval = jax.device_get(programs.evaluate_base(states, hp, gen_params))
         for i, a in enumerate(agents):
@@ -216,6 +225,11 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         "evaluate": programs.evaluate._cache_size()},
         wall_time=time.time() - start,
         env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"))
+
+
+def _place(placement: distributed.Placement, states, hp, gen_params):
+    return (placement.place_state(states), placement.place_hparams(hp),
+            placement.place_shared(gen_params))
 
 
 def check_finite(agents: list[AgentRun], nonfinite_iteration, env_steps_per_iteration: int,
