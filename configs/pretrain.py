@@ -67,10 +67,11 @@ RECIPES: dict[str, PretrainRecipe] = {
     # Can: CPU budget (2 shared cores, no GPU could be had), the recipe of the shipped
     # can_mjx_diffusion and can_mjx_flow: 200 MH demos (199 finite, 196 of them successful and
     # kept), batch 64, at most 6k steps, probes of 50 episodes at 500, 1k, 1.5k, 3k, 4.5k steps.
-    # Diffusion entered the band at 4.5k steps (probe 16 %), flow at 3k (probe 32 %); their
-    # final evaluations (docs/generator.md) came out lower. The 50-episode probes were a CPU
-    # saving; the shipped policies' final numbers were re-measured on 200 episodes.
-    # A GPU run should go back to batch 256 and more steps.
+    # Diffusion entered the band at 4.5k steps (probe 16 %), flow at 3k (probe 32 %); on 200
+    # episodes of eval_seed they got 7.5 % and 13.0 %, below the band (docs/generator.md). The
+    # 50-episode probes were a CPU saving; the final numbers were re-measured on 200 episodes.
+    # A GPU run should go back to the original recipe: batch 256, up to 20k steps, warm-up 500,
+    # probes of 200 episodes at 250, 500, 1k, then every 2k steps.
     "can_mjx": PretrainRecipe(episodes=200, quality="mh", successful_only=True, steps=6_000,
                               batch_size=64, warmup_steps=200, num_train_steps=20,
                               probe_first=500, probe_every=1_500, eval_episodes=50,
