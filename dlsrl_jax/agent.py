@@ -501,6 +501,18 @@ def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: H
     return jnp.mean(alpha * logp - q), logp
 
 
+def effective_target_entropy(spec: AgentSpec, hp: Hparams) -> jax.Array:
+    """The target entropy of the latent as measured in its [-1, 1]-normalised units.
+
+    `target_entropy` (DSRL: 0) is meant for a latent bounded to [-1, 1]; scaling z
+    by the noise magnitude m adds dim(z) log m to any entropy, so the target moves
+    with it (z only; u is always in [-1, 1]).
+    """
+    if spec.learns_z:
+        return hp.target_entropy + spec.z_size * jnp.log(hp.noise_magnitude)
+    return hp.target_entropy
+
+
 def alpha_loss(log_alpha, logp: jax.Array, target_entropy) -> jax.Array:
     """SAC temperature loss: alpha rises while entropy (-log pi) is below the target."""
     return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
@@ -560,7 +572,7 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
                                             hp.actor_lr)
 
     # 4. Temperature towards the target entropy.
-    al_grad = jax.grad(alpha_loss)(params.log_alpha, logp, hp.target_entropy)
+    al_grad = jax.grad(alpha_loss)(params.log_alpha, logp, effective_target_entropy(spec, hp))
     log_alpha, alpha_opt = _adam_step(params.log_alpha, al_grad, opt.alpha, hp.alpha_lr)
 
     # 5. Target networks.

@@ -237,3 +237,12 @@ def test_replay_ring_buffer():
     np.testing.assert_array_equal(np.asarray(s["r"]), np.ones(100))  # only filled rows are drawn
     with pytest.raises(ValueError, match="multiple"):
         replay.add_rows(replay.init_buffer(5, row), dict(x=jnp.ones((2, 2)), r=jnp.ones((2,))))
+
+
+def test_target_entropy_is_in_normalised_latent_units(policy):
+    """DSRL's target (0) is for z in [-1, 1]; a magnitude m shifts every entropy by dim log m."""
+    dl, rep = _spec(policy, "dlsrl"), _spec(policy, "dlsrl_rep")
+    assert float(A.effective_target_entropy(dl, _hp(noise_magnitude=1.0, target_entropy=0.0))) == 0.0
+    np.testing.assert_allclose(float(A.effective_target_entropy(dl, _hp(noise_magnitude=2.5, target_entropy=-1.0))),
+                               -1.0 + 28 * math.log(2.5), rtol=1e-6)
+    assert float(A.effective_target_entropy(rep, _hp(noise_magnitude=2.5, target_entropy=0.0))) == 0.0
