@@ -151,8 +151,14 @@ class HandTaskEnv(Env):
     """Actuator set-points for an eef pose target and gripper command g."""
     m = self._hand_r0.T @ rot.quat_to_mat(quat_target)
     euler = rot.mat_to_euler_xyz(m)
-    # choose the equivalent angle nearest to the previous set-point (no 2 pi spins)
-    euler = hinge_prev + rot.wrap_angle(euler - hinge_prev)
+    # Rx(a)Ry(b)Rz(c) = Rx(a+pi)Ry(pi-b)Rz(c+pi): of the two Euler branches,
+    # and of all 2 pi-equivalent angles, take the one nearest to the previous
+    # set-point, so the servos never spin the hand round to reach the target.
+    alt = euler + jnp.array([jnp.pi, 0.0, jnp.pi]) + jnp.array([0.0, jnp.pi - 2 * euler[1], 0.0])
+    near = hinge_prev + rot.wrap_angle(euler - hinge_prev)
+    near_alt = hinge_prev + rot.wrap_angle(alt - hinge_prev)
+    use_alt = jnp.sum((near_alt - hinge_prev) ** 2) < jnp.sum((near - hinge_prev) ** 2)
+    euler = jnp.where(use_alt, near_alt, near)
     origin = pos_target - rot.rotate(quat_target, jnp.array([0.0, 0.0, scene.EEF_OFFSET]))
     slide = origin - self._base_pos0
     finger = scene.FINGER_RANGE * (1.0 - grip) / 2.0

@@ -292,5 +292,7 @@ def test_random_actions_stay_finite_and_bounded(all_envs, name):
 
   obs, qvel = jax.device_get(jax.jit(jax.vmap(episode))(jax.random.split(jax.random.PRNGKey(1), 8)))
   assert np.all(np.isfinite(obs)) and np.all(np.isfinite(qvel))
-  assert np.abs(qvel).max() < 100.0  # no interpenetration blow-ups
+  # no interpenetration blow-ups: the object is never shot away
+  obj_lin = qvel[..., env._obj_vadr:env._obj_vadr + 3]
+  assert np.linalg.norm(obj_lin, axis=-1).max() < 5.0
   assert np.all(obs[..., 2] > 0.7) and np.all(obs[..., 2] < 1.5)  # object stays in the scene
