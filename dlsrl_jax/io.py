@@ -31,11 +31,12 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 
-def _jsonable(x: Any) -> Any:
+def to_jsonable(x: Any) -> Any:
+    """Metadata and metrics as plain JSON types (numpy / jax scalars and arrays, paths)."""
     if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
+        return {str(k): to_jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
+        return [to_jsonable(v) for v in x]
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, (np.ndarray, jax.Array)):
@@ -49,7 +50,7 @@ def write_json(path: str | pathlib.Path, obj: Any) -> None:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(_jsonable(obj), indent=2, sort_keys=True) + "\n")
+    tmp.write_text(json.dumps(to_jsonable(obj), indent=2, sort_keys=True) + "\n")
     tmp.replace(path)
 
 
@@ -67,7 +68,7 @@ def append_metrics(path: str | pathlib.Path, row: dict) -> None:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("a") as f:
-        f.write(json.dumps(_jsonable(row), sort_keys=True) + "\n")
+        f.write(json.dumps(to_jsonable(row), sort_keys=True) + "\n")
         f.flush()
 
 
@@ -109,7 +110,7 @@ def _unpack(like: Any, packed: dict[str, Any]) -> Any:
 def _save_composite(path: pathlib.Path, tree: Any, meta: dict) -> None:
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
         ckpt.save(path, args=ocp.args.Composite(state=ocp.args.StandardSave(_pack(tree)),
-                                                meta=ocp.args.JsonSave(_jsonable(meta))), force=True)
+                                                meta=ocp.args.JsonSave(to_jsonable(meta))), force=True)
 
 
 def save_replacing(path: str | pathlib.Path, tree: Any, meta: dict) -> pathlib.Path:

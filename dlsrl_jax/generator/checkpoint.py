@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 import orbax.checkpoint as ocp
 
+from dlsrl_jax.io import to_jsonable
 from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, GeneratorConfig
 from dlsrl_jax.generator.transformer import init_transformer
 
@@ -43,21 +44,6 @@ def regenerate_command(env_name: str, kind: str) -> str:
     return f"python -m dlsrl_jax.pretrain --env={env_name} --generator={kind}"
 
 
-def _to_jsonable(x: Any) -> Any:
-    """Make metadata JSON-safe (numpy scalars/arrays, tuples, paths)."""
-    if isinstance(x, dict):
-        return {str(k): _to_jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_to_jsonable(v) for v in x]
-    if isinstance(x, (np.generic,)):
-        return x.item()
-    if isinstance(x, (np.ndarray, jax.Array)):
-        return np.asarray(x).tolist()
-    if isinstance(x, pathlib.Path):
-        return str(x)
-    return x
-
-
 def save_policy(policy: FrozenPolicy, path: str | pathlib.Path) -> pathlib.Path:
     """Write `policy` (net in bfloat16, normaliser in float32) to `path`, replacing it."""
     path = pathlib.Path(path).resolve()
@@ -68,7 +54,7 @@ def save_policy(policy: FrozenPolicy, path: str | pathlib.Path) -> pathlib.Path:
                                              policy.params["normalizer"]),
     }
     meta = {"format_version": FORMAT_VERSION, "config": policy.config.to_dict(),
-            "metadata": _to_jsonable(policy.metadata)}
+            "metadata": to_jsonable(policy.metadata)}
     path.parent.mkdir(parents=True, exist_ok=True)
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as checkpointer:
         checkpointer.save(path, args=ocp.args.Composite(
