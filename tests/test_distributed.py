@@ -72,10 +72,11 @@ def _assert_rows_match(one: dict, many: dict, exact: bool):
 
 
 def test_sharded_sweep_equals_unsharded():
-    """Four vmapped agents split over four devices give each agent's metrics bit for bit."""
+    """Four vmapped agents split over four devices give each agent the same metrics
+    (up to float rounding: XLA may fuse the partitioned program differently)."""
     out = _run_sharded("sweep")
     assert out["devices"] == 4 and out["sweep"]["mesh"] == 4
-    _assert_rows_match(out["sweep"]["one_device"], out["sweep"]["sharded"], exact=True)
+    _assert_rows_match(out["sweep"]["one_device"], out["sweep"]["sharded"], exact=False)
     # One program for the one-device layout, one for the sharded: no recompilation
     # between intervals (the outputs keep the inputs' shardings).
     assert out["sweep"]["compiles"]["train_interval"] == 2
