@@ -17,6 +17,7 @@ The resulting targets are kept in `State.info` and held during the substeps.
 
 from __future__ import annotations
 
+import abc
 import functools
 
 import jax
@@ -101,19 +102,22 @@ class HandTaskEnv(Env):
       raise ValueError(f"no body named {name!r}")
     return i
 
-  # --- task hooks -----------------------------------------------------------
+  # --- task hooks (each task file implements all four) ---------------------
+  @abc.abstractmethod
   def _spawn(self, rng):
     """Returns (object qpos (7,), task info dict) for a fresh episode."""
-    raise NotImplementedError
 
+  @abc.abstractmethod
   def _object_obs(self, d, info, eef_pos, eef_quat):
-    raise NotImplementedError
+    """The task's `object` part of the robomimic observation."""
 
+  @abc.abstractmethod
   def _success(self, d, info):
-    raise NotImplementedError
+    """1.0 where the task's success predicate holds in the simulated state."""
 
+  @abc.abstractmethod
   def _dense_reward(self, d, info):
-    raise NotImplementedError
+    """The staged reward (reach, grasp, lift, hover), behind reward="dense"."""
 
   def _model(self, info):
     """The mjx.Model for this episode (tasks may randomise fields via info)."""
