@@ -450,22 +450,22 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
 # ----------------------------------------------------------------------------
 
 
-def _positive_int(lo: int, hi: int):
-    def parse(s: str) -> int:
-        v = int(s)
+def _in_range(cast, lo, hi):
+    """An argparse type: `cast` the text and require lo <= value <= hi."""
+    def parse(s: str):
+        v = cast(s)
         if not lo <= v <= hi:
             raise argparse.ArgumentTypeError(f"{v} is outside the allowed range [{lo}, {hi}]")
         return v
     return parse
+
+
+def _positive_int(lo: int, hi: int):
+    return _in_range(int, lo, hi)
 
 
 def _float_in(lo: float, hi: float):
-    def parse(s: str) -> float:
-        v = float(s)
-        if not lo <= v <= hi:
-            raise argparse.ArgumentTypeError(f"{v} is outside the allowed range [{lo}, {hi}]")
-        return v
-    return parse
+    return _in_range(float, lo, hi)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
