@@ -64,18 +64,25 @@ RECIPES: dict[str, PretrainRecipe] = {
     # 300 steps (probe: 46 % over 50 episodes).
     "lift_mjx": PretrainRecipe(episodes=50, steps=5_000, batch_size=128, num_train_steps=20,
                                target_success=(0.40, 0.70)),
-    # Can: CPU budget (2 shared cores, no GPU could be had), the recipe of the shipped
-    # can_mjx_diffusion and can_mjx_flow: 200 MH demos (199 finite, 196 of them successful and
-    # kept), batch 64, at most 6k steps, probes of 50 episodes at 500, 1k, 1.5k, 3k, 4.5k steps.
-    # Diffusion entered the band at 4.5k steps (probe 16 %), flow at 3k (probe 32 %); on 200
-    # episodes of eval_seed they got 7.5 % and 13.0 %, below the band (docs/generator.md). The
-    # 50-episode probes were a CPU saving; the final numbers were re-measured on 200 episodes.
-    # A GPU run should go back to the original recipe: batch 256, up to 20k steps, warm-up 500,
-    # probes of 200 episodes at 250, 500, 1k, then every 2k steps.
-    "can_mjx": PretrainRecipe(episodes=200, quality="mh", successful_only=True, steps=6_000,
-                              batch_size=64, warmup_steps=200, num_train_steps=20,
-                              probe_first=500, probe_every=1_500, eval_episodes=50,
+    # Can: the GPU recipe of the shipped can_mjx_diffusion and can_mjx_flow (one NVIDIA H200,
+    # four pretraining processes sharing it, benchmarks/gpu/call_policies.sh): 200 MH demos
+    # (seed 0; 194 successful and kept), batch 256, up to 20k steps, warm-up 500, probes of 200
+    # episodes at 250 (run at 300: training goes in calls of 100 steps), 500, 1k, then every 2k.
+    # Diffusion entered the band at 4k steps (probes 0, 0, 0.5, 14, 37 %), flow at 2k (probes
+    # 0, 0, 5.5, 21.5 %); on 200 episodes of eval_seed they got 29.5 % and 16.5 % (mean length
+    # 231.3 and 262.5 / 300), about 2 min of training + probes each on the GPU. On a 2-core CPU
+    # this budget takes hours (~250 ms per step at batch 256, minutes per 200-episode probe).
+    # History: the earlier CPU budget (batch 64, <= 6k steps, warm-up 200, 50-episode probes)
+    # gave 7.5 % / 13.0 %, below the band.
+    "can_mjx": PretrainRecipe(episodes=200, quality="mh", successful_only=True, steps=20_000,
+                              batch_size=256, warmup_steps=500, num_train_steps=20,
+                              probe_first=250, probe_every=2_000, eval_episodes=200,
                               target_success=(0.15, 0.40)),
+    # Square: this recipe unchanged gave the shipped square_mjx policies (same H200 call): 300
+    # MH demos with failures kept (2 resp. 5 NaN episodes dropped; GPU physics differed
+    # between the two processes), T = 100. Flow entered the band at 6k steps (probe 11.5 %),
+    # 15.5 % on eval_seed (mean length 353.8 / 400); diffusion's first probe in the band was
+    # at 8k steps (10.0 %), but on eval_seed it got 8.0 % (374.5 / 400), below the band.
     "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100,
                                  target_success=(0.10, 0.35)),
 }
