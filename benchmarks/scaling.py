@@ -49,10 +49,7 @@ def time_layout(cfg, env, policy, placement, intervals: int) -> float:
     hp = agent_lib.stack_hparams([a.hparams for a in agents])
     programs = loop_lib.build_programs(cfg, env, policy)
     states = programs.init(loop_lib.agent_keys([a.seed for a in agents]), hp)
-    gen_params = policy.params
-    if placement is not None:
-        states, hp, gen_params = (placement.place_state(states), placement.place_hparams(hp),
-                                  placement.place_shared(gen_params))
+    states, hp, gen_params = sweep.place_arguments(placement, states, hp, policy.params)
     states, _ = programs.train_interval(states, hp, gen_params)  # compile + warm-up
     jax.block_until_ready(states.env_steps)
     t0 = time.perf_counter()

@@ -77,15 +77,16 @@ def main():
             keys = loop_lib.agent_keys(list(range(n_agents)))
             t = time.time()
             states = programs.init(keys, hp)
+            states, hp, gen_params = loop_lib.commit_to_device((states, hp, policy.params))
             jax.block_until_ready(states)
             t_init = time.time() - t
             t = time.time()
-            states, m = programs.train_interval(states, hp, policy.params)
+            states, m = programs.train_interval(states, hp, gen_params)
             jax.block_until_ready(m)
             t_first = time.time() - t
             t = time.time()
             for _ in range(args.intervals):
-                states, m = programs.train_interval(states, hp, policy.params)
+                states, m = programs.train_interval(states, hp, gen_params)
             jax.block_until_ready(m)
             dt = (time.time() - t) / args.intervals
             steps = programs.iterations_per_interval * programs.env_steps_per_iteration
@@ -100,10 +101,10 @@ def main():
                        updates_per_s_per_agent=round(programs.iterations_per_interval * utd / dt, 2))
             if not args.skip_eval and utd == cfg.utd:
                 t = time.time()
-                jax.block_until_ready(programs.evaluate(states, hp, policy.params))
+                jax.block_until_ready(programs.evaluate(states, hp, gen_params))
                 row["eval_first_s"] = round(time.time() - t, 2)
                 t = time.time()
-                jax.block_until_ready(programs.evaluate(states, hp, policy.params))
+                jax.block_until_ready(programs.evaluate(states, hp, gen_params))
                 row["eval_s"] = round(time.time() - t, 2)
             print(json.dumps(row), flush=True)
             results.append(row)

@@ -80,8 +80,14 @@ def hparams_from_dict(values: dict[str, float]) -> Hparams:
 
 
 def stack_hparams(rows: list[dict[str, float]]) -> Hparams:
-    """Hparams with a leading agent axis from one dict per agent."""
-    return Hparams(**{k: jnp.asarray([r[k] for r in rows], jnp.float32) for k in FLOAT_HPARAMS})
+    """Hparams with a leading agent axis from one dict per agent.
+
+    The arrays are committed to the default device, like the training state and a
+    loaded policy's params: jit keys its cache on committed-ness, so mixing
+    committed and uncommitted arguments would compile the programs twice.
+    """
+    hp = Hparams(**{k: jnp.asarray([r[k] for r in rows], jnp.float32) for k in FLOAT_HPARAMS})
+    return jax.device_put(hp, jax.local_devices()[0])
 
 
 @dataclasses.dataclass(frozen=True)

@@ -293,6 +293,7 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base))(states, hp)
 
     evaluate_jit = jax.jit(evaluate_any)
+    init_jit = jax.jit(jax.vmap(init_one))
 
     def evaluate(states, hp, gen_params):
         """The agents' own policies (the frozen one for algo=base)."""
@@ -308,7 +309,7 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
     return Programs(
         spec=spec, iterations_per_interval=iters, warmup_iterations=warmup,
         env_steps_per_iteration=n_envs * horizon,
-        init=jax.jit(jax.vmap(init_one)),
+        init=lambda keys, hp: commit_to_device(init_jit(keys, hp)),
         train_interval=jax.jit(train_interval, donate_argnums=(0,)),
         evaluate=evaluate,
         evaluate_base=evaluate_base,
@@ -336,6 +337,17 @@ def cached_programs(cfg: TrainConfig, env, policy) -> Programs:
         hit = (env, policy, build_programs(cfg, env, policy))
         _PROGRAMS[key] = hit
     return hit[2]
+
+
+def commit_to_device(tree, device=None):
+    """Place every array of `tree` on one device, *committed* (as jit outputs are).
+
+    jit's cache key includes whether each argument is committed: a freshly
+    initialised state is not, while a loaded policy's params and every output of
+    a program fed by them are, so without this the second interval would
+    compile the whole training program again (minutes on a CPU).
+    """
+    return jax.device_put(tree, device if device is not None else jax.local_devices()[0])
 
 
 def agent_keys(seeds: list[int]) -> jax.Array:

@@ -159,12 +159,10 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         time_offset = float(meta["wall_time"])
         for a in agents:
             rows[a.name] = io_lib.truncate_metrics(a.directory / "metrics.jsonl", int(meta["env_steps"]))
-        if placement is not None:
-            states, hp, gen_params = _place(placement, states, hp, gen_params)
+        states, hp, gen_params = place_arguments(placement, states, hp, gen_params)
     else:
         states = programs.init(keys, hp)
-        if placement is not None:
-            states, hp, gen_params = _place(placement, states, hp, gen_params)
+        states, hp, gen_params = place_arguments(placement, states, hp, gen_params)
         done_intervals, best, time_offset = 0, {a.name: -1.0 for a in agents}, 0.0
         base_eval = jax.device_get(programs.evaluate_base(states, hp, gen_params))
         for i, a in enumerate(agents):
@@ -227,7 +225,10 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"))
 
 
-def _place(placement: distributed.Placement, states, hp, gen_params):
+def place_arguments(placement: distributed.Placement | None, states, hp, gen_params):
+    """Put the programs' arguments where they run: the placement's meshes, or one device."""
+    if placement is None:
+        return loop_lib.commit_to_device((states, hp, gen_params))
     return (placement.place_state(states), placement.place_hparams(hp),
             placement.place_shared(gen_params))
 

@@ -97,7 +97,10 @@ def shared_env() -> ToyReachEnv:
 
 @functools.lru_cache(maxsize=None)
 def shared_policy():
-    return tiny_policy(shared_env().observation_size)
+    """The toy generator, its params committed to the device as a loaded checkpoint's are
+    (a run must not compile its interval twice when the fresh state is not committed)."""
+    policy = tiny_policy(shared_env().observation_size)
+    return dataclasses.replace(policy, params=jax.device_put(policy.params, jax.devices()[0]))
 
 
 def tiny_config(**overrides) -> TrainConfig:
