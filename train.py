@@ -66,11 +66,16 @@ def build_parser() -> argparse.ArgumentParser:
     a("--u-dim", type=int, default=d.u_dim, help="dimension d_u of the representation latent "
       "(default: %(default)s)")
     for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
-                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift"):
+                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift", "distill_actor_fraction"):
         (lo, hi), text = hp[name]
-        default = "per task" if name == "discount" else getattr(d, name)
-        a("--" + name.replace("_", "-"), type=float,
-          help=f"{text}; in [{lo}, {hi}] (default: {default})")
+        if name == "discount":
+            default = "default: per task"
+        elif any(name in p for p in presets_lib.PRESETS.values()):
+            default = _preset_default(name).replace("default from --preset", "default: from --preset")
+            default = default.replace("gpu: None", f"gpu: {getattr(d, name)}")
+        else:
+            default = f"default: {getattr(d, name)}"
+        a("--" + name.replace("_", "-"), type=float, help=f"{text}; in [{lo}, {hi}] ({default})")
     a("--inject-blocks", default=d.inject_blocks, help="Transformer blocks after which delta is "
       "added: 'all' or indices like '0,2' (default: %(default)s)")
     a("--sample-steps", type=int, default=d.sample_steps, help="generator sampling steps K (DDIM / "

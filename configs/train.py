@@ -34,6 +34,8 @@ FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
     "target_entropy": ((-1e4, 1e4), "target entropy of the learned noise branch (DSRL: 0)"),
     "noise_magnitude": ((1e-3, 10.0), "bound of the actor's noise latent: z in [-m, m]^(H x d_a)"),
     "reward_shift": ((-10.0, 10.0), "added to the env reward per executed step (DSRL: sparse - 1)"),
+    "distill_actor_fraction": ((0.0, 1.0), "share of each distillation batch whose z^ comes from the "
+                               "actor instead of N(0, I) (paper: 0)"),
 }
 
 
@@ -80,6 +82,7 @@ class TrainConfig:
     target_entropy: float = 0.0
     noise_magnitude: float = 2.5
     reward_shift: float = -1.0
+    distill_actor_fraction: float = 0.0
 
     # ---- derived quantities (static shapes of the compiled program) ----
     def chunk_env_steps(self, horizon: int) -> int:

@@ -70,6 +70,7 @@ class Hparams:
     target_entropy: jax.Array
     noise_magnitude: jax.Array
     reward_shift: jax.Array
+    distill_actor_fraction: jax.Array
 
 
 assert set(f.name for f in dataclasses.fields(Hparams)) == set(FLOAT_HPARAMS)
@@ -444,14 +445,26 @@ def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax
 
 def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array,
                          key) -> tuple[Latents, jax.Array | None]:
-    """Eq. 10's inputs: z^ ~ N(0, I), u^ ~ pi^u(o), f^ = A(u^), all stop-gradient."""
+    """Eq. 10's inputs: z^ ~ N(0, I), u^ ~ pi^u(o), f^ = A(u^), all stop-gradient.
+
+    With `hp.distill_actor_fraction` = p > 0 the first round(p B) rows take z^ from
+    the actor, z^ ~ pi^z(o), instead of the prior (the paper: p = 0). Q_lat is
+    then also fitted where the actor's own noise lies, which N(0, I) covers poorly
+    in dim(z) = 28 (a Gaussian's norm concentrates near sqrt(28)): without it the
+    actor can move, e.g. shrink its noise, into a region Q_lat only extrapolates.
+    """
     b = obs.shape[0]
     k_z, k_u = jax.random.split(key)
     z_hat = jax.random.normal(k_z, (b,) + spec.z_shape)
     u_hat = f_hat = None
-    if spec.learns_u:
-        u_hat = jax.lax.stop_gradient(actor_latents(spec, params.actor, hp, obs, k_u).u)
-        f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
+    if spec.learns_z or spec.learns_u:
+        lat = jax.lax.stop_gradient(actor_latents(spec, params.actor, hp, obs, k_u))
+        if spec.learns_z:
+            from_actor = jnp.arange(b) < jnp.round(hp.distill_actor_fraction * b)
+            z_hat = jnp.where(from_actor[:, None, None], lat.z, z_hat)
+        if spec.learns_u:
+            u_hat = lat.u
+            f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
     zero = jnp.zeros((b,))
     return Latents(z=z_hat, u=u_hat, logp_z=zero, logp_u=zero), f_hat
 

@@ -165,6 +165,24 @@ def test_distillation_is_stop_gradient_and_trains_nu_only(policy):
     assert _all_zero(g_phi)
 
 
+def test_distillation_noise_from_the_actor_by_fraction(policy):
+    spec = _spec(policy, "dlsrl")
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), _hp())
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    key = jax.random.PRNGKey(4)
+    prior, _ = A.distillation_latents(spec, params, _hp(distill_actor_fraction=0.0), obs, key)
+    mixed, _ = A.distillation_latents(spec, params, _hp(distill_actor_fraction=0.5), obs, key)
+    actor = A.actor_latents(spec, params.actor, _hp(), obs, jax.random.split(key)[1])
+    half = B // 2
+    # the first round(p B) rows are the actor's own z ~ pi^z(o), the rest stay N(0, I) draws
+    np.testing.assert_array_equal(np.asarray(mixed.z[:half]), np.asarray(actor.z[:half]))
+    np.testing.assert_array_equal(np.asarray(mixed.z[half:]), np.asarray(prior.z[half:]))
+    assert not np.allclose(np.asarray(mixed.z[:half]), np.asarray(prior.z[:half]))
+    # the actor's z is bounded by the noise magnitude; u^ is the same draw either way
+    assert float(jnp.max(jnp.abs(mixed.z))) <= float(_hp().noise_magnitude)
+    np.testing.assert_array_equal(np.asarray(mixed.u), np.asarray(prior.u))
+
+
 def test_td_target_is_constant_and_respects_termination(policy):
     spec = _spec(policy, "dlsrl")
     hp = _hp(discount=0.9)
