@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     a("--u-dim", type=int, default=d.u_dim, help="dimension d_u of the representation latent "
       "(default: %(default)s)")
     for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
-                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift", "distill_actor_fraction"):
+                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift", "target_kl", "distill_actor_fraction"):
         (lo, hi), text = hp[name]
         if name == "discount":
             default = "default: per task"
@@ -86,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
       "iterations); " + _preset_default("eval_every"))
     a("--eval-episodes", type=int, help="seeded evaluation episodes, in a separate env batch; "
       + _preset_default("eval_episodes"))
+    a("--latent-regulariser", choices=config_lib.LATENT_REGULARISERS, default=None,
+      help="what alpha weighs on the noise branch: 'entropy' (the paper's -alpha log pi, towards "
+      "--target-entropy) or 'prior_kl' (alpha KL(pi^z || N(0, I)), towards --target-kl: keeps z "
+      "where the base policy's noise lies) (default: from --preset (gpu: entropy, cpu: "
+      f"{presets_lib.PRESETS['cpu'].get('latent_regulariser', d.latent_regulariser)}))")
     a("--eval-mode", default=d.eval_mode, help="agent latents at evaluation: 'sample' (drawn from "
       "pi_theta, as the base policy draws z ~ N(0,I)) or 'mean' (the squashed means) (default: %(default)s)")
     a("--sweep", action="append", default=[], metavar="NAME=V1,V2,...",
@@ -133,7 +138,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         initial_random_iterations=args.initial_random_iterations, hidden_width=args.hidden_width,
         hidden_layers=args.hidden_layers, mapper_width=args.mapper_width, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
         sample_steps=args.sample_steps, policy_path=args.policy_path, eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, resume=args.resume, checkpoints=not args.no_checkpoints,
+        eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, latent_regulariser=args.latent_regulariser, resume=args.resume, checkpoints=not args.no_checkpoints,
         sweep=config_lib.parse_sweep(args.sweep))
     for name in config_lib.FLOAT_HPARAMS:
         overrides[name] = getattr(args, name, None)

@@ -21,6 +21,7 @@ from configs import tasks as tasks_lib
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base")
 GENERATORS = ("diffusion", "flow")
 EVAL_MODES = ("sample", "mean")
+LATENT_REGULARISERS = ("entropy", "prior_kl")
 
 # name -> (allowed closed range, help). These are the sweepable floats.
 FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
@@ -34,6 +35,7 @@ FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
     "target_entropy": ((-1e4, 1e4), "target entropy of the learned noise branch (DSRL: 0)"),
     "noise_magnitude": ((1e-3, 10.0), "bound of the actor's noise latent: z in [-m, m]^(H x d_a)"),
     "reward_shift": ((-10.0, 10.0), "added to the env reward per executed step (DSRL: sparse - 1)"),
+    "target_kl": ((0.0, 1e4), "target KL(pi^z || N(0, I)) in nats, with latent_regulariser=prior_kl"),
     "distill_actor_fraction": ((0.0, 1.0), "share of each distillation batch whose z^ comes from the "
                                "actor instead of N(0, I) (paper: 0)"),
 }
@@ -66,6 +68,7 @@ class TrainConfig:
     policy_path: str | None = None  # a base-policy checkpoint; None = the shipped one
     eval_every: int = 10_000  # env steps between evaluations
     eval_episodes: int = 100
+    latent_regulariser: str = "entropy"  # alpha's term on z: "entropy" (paper) or "prior_kl"
     eval_mode: str = "sample"  # "sample": latents drawn from the actor; "mean": its squashed means
     out: str | None = None
     resume: bool = False
@@ -83,6 +86,7 @@ class TrainConfig:
     noise_magnitude: float = 2.5
     reward_shift: float = -1.0
     distill_actor_fraction: float = 0.0
+    target_kl: float = 5.0
 
     # ---- derived quantities (static shapes of the compiled program) ----
     def chunk_env_steps(self, horizon: int) -> int:
@@ -172,6 +176,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown algo {cfg.algo!r}; known algos: {list(ALGOS)}")
     if cfg.generator not in GENERATORS:
         raise ValueError(f"unknown generator {cfg.generator!r}; allowed: {list(GENERATORS)}")
+    if cfg.latent_regulariser not in LATENT_REGULARISERS:
+        raise ValueError(f"unknown latent regulariser {cfg.latent_regulariser!r}; allowed: "
+                         f"{list(LATENT_REGULARISERS)}")
     if cfg.eval_mode not in EVAL_MODES:
         raise ValueError(f"unknown eval mode {cfg.eval_mode!r}; allowed: {list(EVAL_MODES)}")
     if cfg.preset not in presets_lib.PRESET_NAMES:

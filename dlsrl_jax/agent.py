@@ -71,6 +71,7 @@ class Hparams:
     noise_magnitude: jax.Array
     reward_shift: jax.Array
     distill_actor_fraction: jax.Array
+    target_kl: jax.Array
 
 
 assert set(f.name for f in dataclasses.fields(Hparams)) == set(FLOAT_HPARAMS)
@@ -108,6 +109,12 @@ class AgentSpec:
     mapper_shared_tokens: bool = True
     critic_ensemble: int = 2
     batch_size: int = 64
+    latent_regulariser: str = "entropy"  # "entropy" (paper) or "prior_kl" (KL to N(0, I))
+
+    @property
+    def prior_kl(self) -> bool:
+        """The z branch is regularised by KL(pi^z || N(0, I)) instead of its entropy."""
+        return self.latent_regulariser == "prior_kl" and self.learns_z
 
     @property
     def learns_z(self) -> bool:
@@ -148,7 +155,7 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
         token_width=policy.width, u_dim=cfg.u_dim, hidden_width=cfg.hidden_width,
         hidden_layers=cfg.hidden_layers, mapper_width=cfg.mapper_width,
         mapper_shared_tokens=cfg.mapper_shared_tokens, critic_ensemble=cfg.critic_ensemble,
-        batch_size=cfg.batch_size)
+        batch_size=cfg.batch_size, latent_regulariser=cfg.latent_regulariser)
 
 
 # ----------------------------------------------------------------------------
@@ -270,6 +277,20 @@ class Latents:
     def entropy_logp(self, spec: AgentSpec) -> jax.Array:
         """log pi of the branch carrying the entropy term (z; u for dlsrl_rep)."""
         return self.logp_z if spec.learns_z else self.logp_u
+
+    def regulariser(self, spec: AgentSpec) -> jax.Array:
+        """The per-sample term alpha multiplies (SAC's log pi; Eq. 11 and the TD target).
+
+        "entropy" (paper): log pi of the entropy branch. "prior_kl": the one-sample
+        estimate log pi^z(z | o) - log N(z; 0, I) of KL(pi^z || N(0, I)): the actor is
+        pulled towards the base policy's own noise distribution instead of towards
+        any distribution of a given entropy.
+        """
+        if not spec.prior_kl:
+            return self.entropy_logp(spec)
+        flat = self.z.reshape(self.z.shape[0], -1)
+        log_prior = -0.5 * jnp.sum(jnp.square(flat), axis=-1) - 0.5 * flat.shape[-1] * math.log(2 * math.pi)
+        return self.logp_z - log_prior
 
 
 def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key,
@@ -418,7 +439,7 @@ def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat
     else:  # dsrl_sac: the critic's action is the noise itself
         q_next = q_lat_values(spec, params.q_lat_target, next_obs, lat_next.z, None)
     alpha = jnp.exp(params.log_alpha)
-    v_next = jnp.min(q_next, axis=0) - alpha * lat_next.entropy_logp(spec)
+    v_next = jnp.min(q_next, axis=0) - alpha * lat_next.regulariser(spec)
     bootstrap = (1.0 - batch["terminal"]) * jnp.power(hp.discount, batch["discount_steps"])
     return jax.lax.stop_gradient(batch["reward"] + bootstrap * v_next)
 
@@ -509,15 +530,16 @@ def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: H
                obs: jax.Array, key):
     """Eq. 11: alpha log pi^z(z | o) - Q_lat(o, z, f), f = A(u); grads to theta and omega.
 
-    Q_lat's params and alpha are constants here. Returns (loss, entropy-branch log pi).
+    Q_lat's params and alpha are constants here. Returns (loss, (regulariser term,
+    entropy-branch log pi)); the regulariser is log pi (paper) or the prior KL estimate.
     """
     actor_params, mapper_params = actor_and_mapper
     lat = actor_latents(spec, actor_params, hp, obs, key)
     f = adapter_features(spec, mapper_params, lat.u) if spec.learns_u else None
     q = jnp.min(q_lat_values(spec, jax.lax.stop_gradient(q_lat_params), obs, lat.z, f), axis=0)
-    logp = lat.entropy_logp(spec)
+    reg = lat.regulariser(spec)
     alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
-    return jnp.mean(alpha * logp - q), logp
+    return jnp.mean(alpha * reg - q), (reg, lat.entropy_logp(spec))
 
 
 def effective_target_entropy(spec: AgentSpec, hp: Hparams) -> jax.Array:
@@ -530,6 +552,15 @@ def effective_target_entropy(spec: AgentSpec, hp: Hparams) -> jax.Array:
     if spec.learns_z:
         return hp.target_entropy + spec.z_size * jnp.log(hp.noise_magnitude)
     return hp.target_entropy
+
+
+def regulariser_target(spec: AgentSpec, hp: Hparams) -> jax.Array:
+    """What alpha steers the regulariser to, in alpha_loss's convention (logp + target).
+
+    entropy: the effective target entropy; prior_kl: -target_kl (alpha rises while
+    the KL estimate exceeds target_kl).
+    """
+    return -hp.target_kl if spec.prior_kl else effective_target_entropy(spec, hp)
 
 
 def alpha_loss(log_alpha, logp: jax.Array, target_entropy) -> jax.Array:
@@ -546,7 +577,7 @@ def _polyak(target, online, tau):
 # ----------------------------------------------------------------------------
 
 METRIC_NAMES = ("critic_loss", "distill_loss", "actor_loss", "alpha", "q_mean", "entropy",
-                "delta_abs")
+                "latent_kl", "delta_abs")
 
 
 def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
@@ -584,14 +615,14 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
     opt = opt.replace(q_lat=q_lat_opt)
 
     # 3. Actor + mapper (Eq. 11), resampled latents.
-    (a_loss, logp), a_grads = jax.value_and_grad(
+    (a_loss, (reg, logp)), a_grads = jax.value_and_grad(
         lambda am: actor_loss(spec, am, params.q_lat, params.log_alpha, hp, obs, k_actor),
         has_aux=True)((params.actor, params.mapper))
     (actor, mapper), actor_opt = _adam_step((params.actor, params.mapper), a_grads, opt.actor,
                                             hp.actor_lr)
 
     # 4. Temperature towards the target entropy.
-    al_grad = jax.grad(alpha_loss)(params.log_alpha, logp, effective_target_entropy(spec, hp))
+    al_grad = jax.grad(alpha_loss)(params.log_alpha, reg, regulariser_target(spec, hp))
     log_alpha, alpha_opt = _adam_step(params.log_alpha, al_grad, opt.alpha, hp.alpha_lr)
 
     # 5. Target networks.
@@ -608,7 +639,8 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
         delta_abs = jnp.mean(jnp.abs(hp.lambda_inj * adapter_features(spec, params.mapper, u)))
     metrics = dict(critic_loss=c_loss, distill_loss=d_loss, actor_loss=a_loss,
                    alpha=jnp.exp(params.log_alpha), q_mean=jnp.mean(target),
-                   entropy=-jnp.mean(logp), delta_abs=delta_abs)
+                   entropy=-jnp.mean(logp), latent_kl=jnp.mean(reg) if spec.prior_kl else jnp.zeros(()),
+                   delta_abs=delta_abs)
     return params, opt, metrics
 
 

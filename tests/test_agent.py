@@ -183,6 +183,34 @@ def test_distillation_noise_from_the_actor_by_fraction(policy):
     np.testing.assert_array_equal(np.asarray(mixed.u), np.asarray(prior.u))
 
 
+def test_prior_kl_regulariser(policy):
+    cfg = TrainConfig(algo="dlsrl", hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
+                      latent_regulariser="prior_kl")
+    spec = A.spec_from_config(cfg, policy)
+    assert spec.prior_kl and not _spec(policy, "dlsrl").prior_kl
+    hp = _hp(target_kl=3.0)
+    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    key = jax.random.PRNGKey(6)
+    lat = A.actor_latents(spec, params.actor, hp, obs, key)
+    z = np.asarray(lat.z).reshape(B, -1)
+    log_prior = -0.5 * np.sum(z ** 2, axis=1) - 0.5 * z.shape[1] * np.log(2 * np.pi)
+    # alpha weighs log pi^z(z|o) - log N(z; 0, I), a one-sample estimate of KL(pi^z || N(0, I))
+    np.testing.assert_allclose(np.asarray(lat.regulariser(spec)), np.asarray(lat.logp_z) - log_prior,
+                               rtol=1e-5, atol=1e-4)
+    _, (reg, logp) = A.actor_loss(spec, (params.actor, params.mapper), params.q_lat, jnp.log(0.1), hp, obs, key)
+    np.testing.assert_allclose(np.asarray(reg), np.asarray(lat.regulariser(spec)), rtol=1e-6)
+    # the fresh actor is close to the prior: the KL estimate is small (28 dims), unlike log pi
+    assert abs(float(jnp.mean(reg))) < 3.0 and float(-jnp.mean(logp)) > 30.0
+    # alpha rises while the KL is above target_kl and falls below it
+    grad_hi = jax.grad(A.alpha_loss)(jnp.log(0.1), jnp.full((B,), 5.0), A.regulariser_target(spec, hp))
+    grad_lo = jax.grad(A.alpha_loss)(jnp.log(0.1), jnp.full((B,), 1.0), A.regulariser_target(spec, hp))
+    assert float(grad_hi) < 0 < float(grad_lo)
+    # DLSRL-Rep learns no z: it keeps the entropy of its u branch
+    rep = A.spec_from_config(TrainConfig(algo="dlsrl_rep", latent_regulariser="prior_kl"), policy)
+    assert not rep.prior_kl
+
+
 def test_td_target_is_constant_and_respects_termination(policy):
     spec = _spec(policy, "dlsrl")
     hp = _hp(discount=0.9)
@@ -213,11 +241,12 @@ def test_entropy_is_on_the_noise_branch_only(policy):
     assert float(jnp.max(jnp.abs(lat.logp_u))) > 0  # the u branch has a density, but ...
     am = (params.actor, params.mapper)
     la1, la2 = jnp.log(2.0), jnp.log(0.5)
-    l1, logp = A.actor_loss(spec, am, params.q_lat, la1, _hp(), obs, key)
+    l1, (reg, logp) = A.actor_loss(spec, am, params.q_lat, la1, _hp(), obs, key)
     l2, _ = A.actor_loss(spec, am, params.q_lat, la2, _hp(), obs, key)
     # ... d loss / d alpha is E[log pi^z] alone (Eq. 11)
     np.testing.assert_allclose(float((l1 - l2) / 1.5), float(jnp.mean(lat.logp_z)), rtol=1e-4)
     np.testing.assert_array_equal(np.asarray(logp), np.asarray(lat.logp_z))
+    np.testing.assert_array_equal(np.asarray(reg), np.asarray(lat.logp_z))  # paper: alpha log pi
     # DLSRL-Rep learns no z: its entropy term is the u branch
     rep = _spec(policy, "dlsrl_rep")
     rep_params, _ = A.init_agent(rep, jax.random.PRNGKey(0), _hp())
