@@ -63,6 +63,9 @@ def build_parser() -> argparse.ArgumentParser:
       + _preset_default("hidden_layers"))
     a("--mapper-width", type=int, help="hidden width of the adapter feature mapper A_omega; "
       + _preset_default("mapper_width"))
+    a("--actor-delay-updates", type=int, default=None, help="critic-only updates (after the initial "
+      "random rollouts) before the actor, mapper and alpha start to move; >= 0 (default: from --preset "
+      f"(gpu: {d.actor_delay_updates}, cpu: {presets_lib.PRESETS['cpu'].get('actor_delay_updates', d.actor_delay_updates)}))")
     a("--u-dim", type=int, default=d.u_dim, help="dimension d_u of the representation latent "
       "(default: %(default)s)")
     for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
@@ -138,7 +141,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         initial_random_iterations=args.initial_random_iterations, hidden_width=args.hidden_width,
         hidden_layers=args.hidden_layers, mapper_width=args.mapper_width, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
         sample_steps=args.sample_steps, policy_path=args.policy_path, eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, latent_regulariser=args.latent_regulariser, resume=args.resume, checkpoints=not args.no_checkpoints,
+        eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, latent_regulariser=args.latent_regulariser, actor_delay_updates=args.actor_delay_updates, resume=args.resume, checkpoints=not args.no_checkpoints,
         sweep=config_lib.parse_sweep(args.sweep))
     for name in config_lib.FLOAT_HPARAMS:
         overrides[name] = getattr(args, name, None)

@@ -62,6 +62,7 @@ class TrainConfig:
     mapper_width: int = 128
     mapper_shared_tokens: bool = True  # one residual shared by the N_a action tokens (DLSRL config)
     u_dim: int = 16  # d_u, representation latent
+    actor_delay_updates: int = 0  # critic-only updates before actor, mapper and alpha move (paper: 0)
     critic_ensemble: int = 2
     inject_blocks: str = "all"  # "all" or comma separated block indices
     sample_steps: int = 0  # generator K (DDIM / Euler steps); 0 = the policy's own
@@ -188,7 +189,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         "utd": (0, 10_000), "batch_size": (1, 1 << 16), "buffer_size": (1, 1 << 26),
         "initial_random_iterations": (0, 10**8), "hidden_width": (1, 1 << 15),
         "hidden_layers": (1, 16), "mapper_width": (1, 1 << 15), "u_dim": (1, 4096),
-        "critic_ensemble": (1, 16), "sample_steps": (0, 1000), "eval_every": (1, 10**10), "eval_episodes": (1, 100_000),
+        "critic_ensemble": (1, 16), "actor_delay_updates": (0, 10**9), "sample_steps": (0, 1000), "eval_every": (1, 10**10), "eval_episodes": (1, 100_000),
     }
     for name, (lo, hi) in ints.items():
         v = getattr(cfg, name)

@@ -581,8 +581,14 @@ METRIC_NAMES = ("critic_loss", "distill_loss", "actor_loss", "alpha", "q_mean", 
 
 
 def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
-                hp: Hparams, gen_params, batch: dict, key) -> tuple[AgentParams, AgentOptStates, dict]:
+                hp: Hparams, gen_params, batch: dict, key,
+                actor_active=True) -> tuple[AgentParams, AgentOptStates, dict]:
     """Critic TD step, distillation step (not dsrl_sac), actor + mapper step, alpha step, targets.
+
+    actor_active (a traced bool): False keeps the actor, mapper and alpha as they
+    are (a critic warm-up: the first `actor_delay_updates` updates train the critics
+    only, so the actor does not follow the gradients of a critic that has not yet
+    seen a success propagate).
 
     Returns the new params and optimiser states, and scalar metrics.
     """
@@ -626,6 +632,10 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
     log_alpha, alpha_opt = _adam_step(params.log_alpha, al_grad, opt.alpha, hp.alpha_lr)
 
     # 5. Target networks.
+    keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(actor_active, n, o), new, old)  # noqa: E731
+    actor, mapper, log_alpha, actor_opt, alpha_opt = keep(
+        (actor, mapper, log_alpha, actor_opt, alpha_opt),
+        (params.actor, params.mapper, params.log_alpha, opt.actor, opt.alpha))
     params = params.replace(actor=actor, mapper=mapper, log_alpha=log_alpha)
     if spec.has_action_critic:
         params = params.replace(q_act_target=_polyak(params.q_act_target, params.q_act, hp.tau))

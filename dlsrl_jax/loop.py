@@ -200,17 +200,19 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
 
     # ---- K updates: step 6, one agent ---------------------------------------
     def updates_one(state: TrainState, hp: Hparams, gen_params):
-        def one(carry, _):
+        def one(carry, i):
             params, opt, key = carry
             key, k_batch, k_update = jax.random.split(key, 3)
             batch = replay_lib.sample_rows(state.buffer, k_batch, spec.batch_size)
+            active = state.updates + i >= cfg.actor_delay_updates
             params, opt, m = agent_lib.update_step(spec, policy, inject_mask, params, opt, hp,
-                                                   gen_params, batch, k_update)
+                                                   gen_params, batch, k_update, actor_active=active)
             m["finite"] = agent_lib.metrics_finite(m).astype(jnp.float32)
             return (params, opt, key), m
 
         key, k_upd = jax.random.split(state.key)
-        (params, opt, _), ms = jax.lax.scan(one, (state.params, state.opt, k_upd), None, length=utd)
+        (params, opt, _), ms = jax.lax.scan(one, (state.params, state.opt, k_upd),
+                                            jnp.arange(utd, dtype=jnp.int32))
         finite = jnp.all(ms.pop("finite") > 0)
         first_bad = jnp.where((state.nonfinite_iteration < 0) & ~finite, state.iteration - 1,
                               state.nonfinite_iteration)

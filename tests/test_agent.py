@@ -147,6 +147,26 @@ def test_generator_params_never_get_gradients_but_delta_does(policy):
     assert _nonzero(g_omega)  # gradients flow through delta into the mapper
 
 
+def test_critic_warmup_keeps_actor_mapper_and_alpha(policy):
+    spec = _spec(policy, "dlsrl")
+    hp = _hp()
+    params, opt = A.init_agent(spec, jax.random.PRNGKey(0), hp)
+    batch = _batch(spec, jax.random.PRNGKey(1))
+    step = jax.jit(lambda p, o, active: A.update_step(spec, policy, None, p, o, hp, policy.params, batch,
+                                                      jax.random.PRNGKey(2), actor_active=active))
+    held, held_opt, _ = step(params, opt, jnp.asarray(False))
+    moved, _, _ = step(params, opt, jnp.asarray(True))
+    for name in ("actor", "mapper", "log_alpha"):
+        assert _all_zero(jax.tree.map(jnp.subtract, getattr(held, name), getattr(params, name)))
+        assert _nonzero(jax.tree.map(jnp.subtract, getattr(moved, name), getattr(params, name)))
+    chex_equal = jax.tree.map(lambda a, b: bool(jnp.all(a == b)), held_opt.actor, opt.actor)
+    assert all(jax.tree.leaves(chex_equal))
+    # the critics learn either way, identically (the actor step comes after them)
+    assert _nonzero(jax.tree.map(jnp.subtract, held.q_act, params.q_act))
+    for a, b in zip(jax.tree.leaves(held.q_lat), jax.tree.leaves(moved.q_lat)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
 def test_distillation_is_stop_gradient_and_trains_nu_only(policy):
     spec = _spec(policy, "dlsrl")
     hp = _hp()
