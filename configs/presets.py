@@ -15,6 +15,9 @@ a' = G(o', z', delta') and the distillation action a^ = G(o, z^, lambda f^)),
 each K DDIM steps of the 4-block Transformer over the whole minibatch; so the
 CPU preset keeps the minibatch small, the UTD low and the networks narrow,
 and uses few envs so that one iteration (N envs x H MJX steps) stays short.
+It also departs from the paper in how the noise branch is regularised (a
+fixed-alpha KL to N(0, I) and a critic warm-up; see the comments below and
+docs/training.md).
 """
 
 from __future__ import annotations
@@ -43,24 +46,34 @@ PRESETS: dict[str, dict] = {
         hidden_width=256,
         hidden_layers=2,
         mapper_width=128,
-        batch_size=64,
-        num_envs=16,
+        # One update (TD + distillation + actor) costs ~120 ms at batch 64 on 2 cores, almost
+        # all of it the two generator decodes; batch 32 halves that, and 4 envs (DSRL's
+        # robomimic count) give 4 x more updates per env step than 16 at the same UTD.
+        batch_size=32,
+        num_envs=4,
         utd=2,
-        initial_random_iterations=60,
+        initial_random_iterations=240,  # 3,840 env steps of z ~ N(0, I), as 60 x 16 envs
         steps=80_000,
         buffer_size=100_000,
         eval_every=20_000,
         eval_episodes=100,
-        # A few thousand updates fit a CPU budget, too few for alpha to fall from
-        # DSRL's 1.0 (Adam moves log alpha by about lr per update), while an
-        # entropy bonus of alpha x ~19 nats per chunk would outweigh the -1/step reward.
-        init_alpha=0.1,
-        alpha_lr=3e-3,
-        # Value propagation: a success at the end of a Lift episode reaches the
-        # first chunks only through ~60 TD backups, each paced by the target net
-        # (tau 0.005 -> ~200 updates per backup: 12k updates, several CPU hours).
+        # Value propagation: a success at the end of a Lift episode reaches the first chunks
+        # only through ~60 TD backups, each paced by the target net (tau 0.005 -> ~200
+        # updates per backup: 12k updates, several CPU hours).
         tau=0.05,
         critic_lr=1e-3,
+        # The noise branch is held near the base policy's own noise: alpha weighs
+        # KL(pi^z || N(0, I)) instead of DSRL's entropy, tuned towards 1.2 nats (the tanh
+        # bound alone costs ~1.0), and the actor waits 1,000 critic-only updates. With a few
+        # thousand updates the critic's z-gradient is mostly noise; on Lift a shift of the
+        # noise worth 0.5 nats of KL already broke the base policy, and the entropy target
+        # let the noise shrink or drift until success fell far below the base policy's
+        # (docs/training.md, runs A-Q). This is the best CPU setting found, not a tuned one.
+        latent_regulariser="prior_kl",
+        target_kl=1.2,
+        init_alpha=1.0,
+        alpha_lr=1e-2,
+        actor_delay_updates=1000,
     ),
 }
 

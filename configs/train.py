@@ -28,7 +28,7 @@ FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
     "lambda_inj": ((0.0, 1.0), "injection strength: delta = lambda_inj * f (Eq. 9); paper best 0.06"),
     "actor_lr": ((1e-7, 1.0), "Adam learning rate of actor + mapper"),
     "critic_lr": ((1e-7, 1.0), "Adam learning rate of Q_act and Q_lat"),
-    "alpha_lr": ((1e-7, 1.0), "Adam learning rate of log alpha"),
+    "alpha_lr": ((0.0, 1.0), "Adam learning rate of log alpha (0 keeps alpha fixed at init_alpha)"),
     "tau": ((0.0, 1.0), "Polyak rate of the target critics"),
     "discount": ((0.0, 1.0), "per-step discount gamma; a chunk of k executed steps is discounted gamma^k"),
     "init_alpha": ((1e-8, 1e3), "initial entropy coefficient alpha"),

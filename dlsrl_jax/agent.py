@@ -186,10 +186,12 @@ class MLP(nn.Module):
 
 
 def _actor_net(spec: AgentSpec) -> MLP:
-    # Small head: at initialisation the means are ~0 and the log-stds ~0, so the
-    # actor starts at the base policy's noise (see _squashed_gaussian's offset).
+    # Zero head: at initialisation every mean and log-std output is exactly 0, so the
+    # actor starts at the base policy's noise (see _squashed_gaussian's offset). A head
+    # of std 1e-2 already shifted each z dimension by ~0.3 state-dependently (KL ~2 nats
+    # from N(0, I)), which cost the Lift base policy 16 of its 46 points before any update.
     out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u)
-    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=1e-2)
+    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=0.0)
 
 
 def _mapper_net(spec: AgentSpec) -> MLP:

@@ -50,8 +50,10 @@ def test_single_device_plans_and_errors():
 
 
 def _run_sharded(case: str) -> dict:
+    # the repo root on the path too, so the subprocess imports this checkout (installed or not)
+    path = os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH", "")) if p)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu")
+               JAX_PLATFORMS="cpu", PYTHONPATH=path)
     proc = subprocess.run([sys.executable, str(HERE / "sharded_run.py"), case], env=env,
                           capture_output=True, text=True, timeout=1500, cwd=HERE.parent)
     assert proc.returncode == 0, proc.stderr[-4000:]

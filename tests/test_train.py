@@ -14,7 +14,9 @@ from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 TINY_FLAGS = ["--preset=cpu", "--num-envs=4", "--utd=2", "--batch-size=8", "--buffer-size=256",
               "--initial-random-iterations=2", "--hidden-width=16", "--hidden-layers=1", "--mapper-width=8",
-              "--u-dim=4", "--eval-every=32", "--eval-episodes=6", "--steps=96", "--no-progress"]
+              "--u-dim=4", "--eval-every=32", "--eval-episodes=6", "--steps=96", "--no-progress",
+              # tiny_config() keeps the paper's regulariser and no critic warm-up
+              "--latent-regulariser=entropy", "--actor-delay-updates=0"]
 
 
 @pytest.fixture
@@ -39,7 +41,7 @@ def test_help_lists_every_option_with_its_default(capsys):
                  "--inject-blocks", "--generator", "--eval-every", "--eval-episodes", "--out", "--resume",
                  "--sweep", "--preset"):
         assert flag in text
-    assert "default: 0.06" in text and "default: lift_mjx" in text and "gpu: 50, cpu: 16" in text
+    assert "default: 0.06" in text and "default: lift_mjx" in text and f"gpu: 50, cpu: {presets.PRESETS['cpu']['num_envs']}" in text
 
 
 @pytest.mark.parametrize("argv, message", [
