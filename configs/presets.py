@@ -71,6 +71,9 @@ PRESETS: dict[str, dict] = {
         # (docs/training.md, runs A-Q). This is the best CPU setting found, not a tuned one.
         latent_regulariser="prior_kl",
         target_kl=1.2,
+        # DLSRL's public Can config (0.03); with the paper's 0.06 the mapper sat at its bound
+        # from 40k steps on and the run ended at the base policy (run Q vs R, docs/training.md).
+        lambda_inj=0.03,
         init_alpha=1.0,
         alpha_lr=1e-2,
         actor_delay_updates=1000,
