@@ -21,9 +21,11 @@ from configs import train as config_lib
 
 
 def _preset_default(field: str) -> str:
+    """'default from --preset (gpu: ..., cpu: ...)'; a preset without the field keeps TrainConfig's."""
+    base = getattr(config_lib.TrainConfig(), field)
     vals = []
     for name, preset in presets_lib.PRESETS.items():
-        v = preset.get(field)
+        v = preset.get(field, base)
         vals.append(f"{name}: {'per task' if v == 'task' else v}")
     return "default from --preset (" + ", ".join(vals) + ")"
 
@@ -64,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     a("--mapper-width", type=int, help="hidden width of the adapter feature mapper A_omega; "
       + _preset_default("mapper_width"))
     a("--actor-delay-updates", type=int, default=None, help="critic-only updates (after the initial "
-      "random rollouts) before the actor, mapper and alpha start to move; >= 0 (default: from --preset "
-      f"(gpu: {d.actor_delay_updates}, cpu: {presets_lib.PRESETS['cpu'].get('actor_delay_updates', d.actor_delay_updates)}))")
+      "random rollouts) before the actor, mapper and alpha start to move; >= 0; "
+      + _preset_default("actor_delay_updates"))
     a("--u-dim", type=int, default=d.u_dim, help="dimension d_u of the representation latent "
       "(default: %(default)s)")
     for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
@@ -75,7 +77,6 @@ def build_parser() -> argparse.ArgumentParser:
             default = "default: per task"
         elif any(name in p for p in presets_lib.PRESETS.values()):
             default = _preset_default(name).replace("default from --preset", "default: from --preset")
-            default = default.replace("gpu: None", f"gpu: {getattr(d, name)}")
         else:
             default = f"default: {getattr(d, name)}"
         a("--" + name.replace("_", "-"), type=float, help=f"{text}; in [{lo}, {hi}] ({default})")
@@ -92,8 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     a("--latent-regulariser", choices=config_lib.LATENT_REGULARISERS, default=None,
       help="what alpha weighs on the noise branch: 'entropy' (the paper's -alpha log pi, towards "
       "--target-entropy) or 'prior_kl' (alpha KL(pi^z || N(0, I)), towards --target-kl: keeps z "
-      "where the base policy's noise lies) (default: from --preset (gpu: entropy, cpu: "
-      f"{presets_lib.PRESETS['cpu'].get('latent_regulariser', d.latent_regulariser)}))")
+      "where the base policy's noise lies); " + _preset_default("latent_regulariser"))
     a("--eval-mode", default=d.eval_mode, help="agent latents at evaluation: 'sample' (drawn from "
       "pi_theta, as the base policy draws z ~ N(0,I)) or 'mean' (the squashed means) (default: %(default)s)")
     a("--sweep", action="append", default=[], metavar="NAME=V1,V2,...",
