@@ -16,7 +16,7 @@ each K DDIM steps of the 4-block Transformer over the whole minibatch; so the
 CPU preset keeps the minibatch small, the UTD low and the networks narrow,
 and uses few envs so that one iteration (N envs x H MJX steps) stays short.
 It also departs from the paper in how the noise branch is regularised (a
-fixed-alpha KL to N(0, I) and a critic warm-up; see the comments below and
+KL to N(0, I) with alpha tuned towards target_kl, and a critic warm-up; see the comments below and
 docs/training.md).
 """
 
