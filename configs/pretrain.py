@@ -62,8 +62,11 @@ class PretrainRecipe:
 RECIPES: dict[str, PretrainRecipe] = {
     # Lift is easy: on CPU, 50 MH demos (37 successful) and batch 128 entered the band after
     # 300 steps (probe: 46 % over 50 episodes).
+    # On the rebuilt (slower, robosuite-like) hand the CPU probes went 2 % (300 steps),
+    # 33.5 % (500), 97 % (1k), 99 % (2k): the band is crossed between 500 and 1k steps, so
+    # probes come every 250 steps.
     "lift_mjx": PretrainRecipe(episodes=50, steps=5_000, batch_size=128, num_train_steps=20,
-                               target_success=(0.40, 0.70)),
+                               probe_first=0, probe_every=250, target_success=(0.40, 0.70)),
     # Can: the GPU recipe of the shipped can_mjx_diffusion and can_mjx_flow (one NVIDIA H200,
     # four pretraining processes sharing it, benchmarks/gpu/call_policies.sh): 200 MH demos
     # (seed 0; 194 successful and kept), batch 256, up to 20k steps, warm-up 500, probes of 200
