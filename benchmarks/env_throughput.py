@@ -22,6 +22,8 @@ import platform
 import sys
 import time
 
+sys.path.insert(0, ".")  # run from the repository root
+
 
 def _bench(fn, *args, repeats: int):
   import jax
@@ -131,10 +133,9 @@ def main(argv=None) -> None:
       results.append(row)
       print(f"{name:<11} {b:>6} {env_rate:>12.0f} {raw_rate:>12.0f} {row['overhead']:>8.1%} "
             f"{cl:>15.0f}", flush=True)
-  if a.out:
-    with open(a.out, "w") as f:
-      json.dump(results, f, indent=1)
-    print(f"wrote {a.out}", file=sys.stderr)
+      if a.out:  # after every row, so a run cut off by a time limit keeps what it measured
+        with open(a.out, "w") as f:
+          json.dump(results, f, indent=1)
 
 
 if __name__ == "__main__":
