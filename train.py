@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
       help="what alpha weighs on the noise branch: 'entropy' (the paper's -alpha log pi, towards "
       "--target-entropy) or 'prior_kl' (alpha KL(pi^z || N(0, I)), towards --target-kl: keeps z "
       "where the base policy's noise lies); " + _preset_default("latent_regulariser"))
+    a("--matmul-dtype", choices=config_lib.MATMUL_DTYPES, default=None,
+      help="compute precision of the matmuls of the generator's Transformer and the agents' MLPs: "
+      "'float32', or 'bfloat16' (bf16 operands, float32 results; params, layer norms, softmax and "
+      "outputs stay float32; DPPO's value MLP stays float32); " + _preset_default("matmul_dtype"))
     _add_adapter_flags(p, d)
     _add_evaluation_flags(p, d)
     _add_baseline_flags(p)
@@ -196,7 +200,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, latent_regulariser=args.latent_regulariser,
         actor_delay_updates=args.actor_delay_updates, resume=args.resume, checkpoints=not args.no_checkpoints,
         selection_episodes=args.selection_episodes, eval_seed=args.eval_seed, mapper_bound=args.mapper_bound,
-        mapper_shared_tokens=False if args.per_token_features else None,
+        mapper_shared_tokens=False if args.per_token_features else None, matmul_dtype=args.matmul_dtype,
         sweep=config_lib.parse_sweep(args.sweep))
     for name in (*config_lib.FLOAT_HPARAMS, *config_lib.ALGO_SETTINGS):
         overrides[name] = getattr(args, name, None)

@@ -10,9 +10,12 @@ Measures, for the chosen env / algo / preset (+ overrides):
     python benchmarks/train_throughput.py --env=lift_mjx --preset=cpu
     python benchmarks/train_throughput.py --env=can_mjx --preset=gpu --agents=1,4,12
     python benchmarks/train_throughput.py --random-policy   # untrained paper-size generator
+    python benchmarks/train_throughput.py --preset=gpu --matmul-dtype=float32,bfloat16  # before/after
 
 With --random-policy the generator is an untrained paper-size Transformer
 (same cost as a trained one), so the benchmark runs before base policies ship.
+`--matmul-dtype` (one value or a comma list) measures every row per compute
+precision of the generator's and the agents' matmuls (TrainConfig.matmul_dtype).
 """
 
 from __future__ import annotations
@@ -28,6 +31,50 @@ import jax
 sys.path.insert(0, ".")
 
 from configs import train as config_lib  # noqa: E402
+
+
+def measure(c, env, policy, n_agents: int, args, with_eval: bool) -> dict:
+    """One row of config `c`: init, first (compiling) and timed intervals, and (with_eval) evaluation."""
+    from dlsrl_jax import agent as agent_lib
+    from dlsrl_jax import episodes as episodes_lib
+    from dlsrl_jax import loop as loop_lib
+
+    programs = loop_lib.build_programs(c, env, policy)
+    hp = agent_lib.stack_hparams([c.float_hparams()] * n_agents)
+    keys = loop_lib.agent_keys(list(range(n_agents)))
+    t = time.time()
+    states = programs.init(keys, hp)
+    states, hp, gen_params = loop_lib.commit_to_device((states, hp, policy.params))
+    jax.block_until_ready(states)
+    t_init = time.time() - t
+    t = time.time()
+    states, m = programs.train_interval(states, hp, gen_params)
+    jax.block_until_ready(m)
+    t_first = time.time() - t
+    t = time.time()
+    for _ in range(args.intervals):
+        states, m = programs.train_interval(states, hp, gen_params)
+    jax.block_until_ready(m)
+    dt = (time.time() - t) / args.intervals
+    steps = programs.iterations_per_interval * programs.env_steps_per_iteration
+    row = dict(device=str(jax.devices()[0]), env=c.env, algo=c.algo, preset=c.preset,
+               matmul_dtype=c.matmul_dtype, agents=n_agents, num_envs=c.num_envs, utd=c.utd,
+               batch_size=c.batch_size, hidden_width=c.hidden_width,
+               sample_steps=policy.num_sample_steps,
+               iterations_per_interval=programs.iterations_per_interval,
+               init_s=round(t_init, 2), first_interval_s=round(t_first, 2), interval_s=round(dt, 3),
+               env_steps_per_s_per_agent=round(steps / dt, 1),
+               env_steps_per_s_total=round(n_agents * steps / dt, 1),
+               updates_per_s_per_agent=round(programs.iterations_per_interval * c.utd / dt, 2))
+    if with_eval:
+        episodes = loop_lib.commit_to_device(episodes_lib.evaluation_episodes(
+            c.eval_seed, c.eval_episodes, c.selection_episodes))
+        for field in ("eval_first_s", "eval_s"):
+            t = time.time()
+            jax.block_until_ready(programs.evaluate(states, hp, gen_params, episodes))
+            row[field] = round(time.time() - t, 2)
+        row["eval_episodes"] = c.eval_episodes + c.selection_episodes
+    return row
 
 
 def main():
@@ -47,14 +94,18 @@ def main():
     p.add_argument("--sample-steps", type=int, default=0)
     p.add_argument("--random-policy", action="store_true")
     p.add_argument("--skip-eval", action="store_true")
+    p.add_argument("--matmul-dtype", default="float32",
+                   help=f"compute precision of the matmuls, one of {list(config_lib.MATMUL_DTYPES)} "
+                   "or a comma list of them (every row measured per value) (default: %(default)s)")
     p.add_argument("--json", default=None, help="also write the results here")
     args = p.parse_args()
+    dtypes = [name.strip() for name in args.matmul_dtype.split(",")]
+    if any(name not in config_lib.MATMUL_DTYPES for name in dtypes):
+        p.error(f"--matmul-dtype={args.matmul_dtype!r}: allowed: {list(config_lib.MATMUL_DTYPES)} "
+                "or a comma list of them")
 
     import envs
-    from dlsrl_jax import agent as agent_lib
-    from dlsrl_jax import episodes as episodes_lib
     from dlsrl_jax import generator
-    from dlsrl_jax import loop as loop_lib
 
     cfg = config_lib.resolve(args.env, args.preset, algo=args.algo, generator=args.generator,
                              num_envs=args.num_envs, utd=args.utd, batch_size=args.batch_size,
@@ -70,51 +121,16 @@ def main():
     if cfg.sample_steps:
         policy = policy.with_sample_steps(cfg.sample_steps)
     results = []
-    for n_agents in [int(x) for x in args.agents.split(",")]:
-        for utd in sorted({cfg.utd, 0}, reverse=True):
-            c = dataclasses.replace(cfg, utd=utd)
-            programs = loop_lib.build_programs(c, env, policy)
-            hp = agent_lib.stack_hparams([c.float_hparams()] * n_agents)
-            keys = loop_lib.agent_keys(list(range(n_agents)))
-            t = time.time()
-            states = programs.init(keys, hp)
-            states, hp, gen_params = loop_lib.commit_to_device((states, hp, policy.params))
-            jax.block_until_ready(states)
-            t_init = time.time() - t
-            t = time.time()
-            states, m = programs.train_interval(states, hp, gen_params)
-            jax.block_until_ready(m)
-            t_first = time.time() - t
-            t = time.time()
-            for _ in range(args.intervals):
-                states, m = programs.train_interval(states, hp, gen_params)
-            jax.block_until_ready(m)
-            dt = (time.time() - t) / args.intervals
-            steps = programs.iterations_per_interval * programs.env_steps_per_iteration
-            row = dict(device=str(jax.devices()[0]), env=c.env, algo=c.algo, preset=c.preset,
-                       agents=n_agents, num_envs=c.num_envs, utd=utd, batch_size=c.batch_size,
-                       hidden_width=c.hidden_width, sample_steps=policy.num_sample_steps,
-                       iterations_per_interval=programs.iterations_per_interval,
-                       init_s=round(t_init, 2), first_interval_s=round(t_first, 2),
-                       interval_s=round(dt, 3),
-                       env_steps_per_s_per_agent=round(steps / dt, 1),
-                       env_steps_per_s_total=round(n_agents * steps / dt, 1),
-                       updates_per_s_per_agent=round(programs.iterations_per_interval * utd / dt, 2))
-            if not args.skip_eval and utd == cfg.utd:
-                episodes = loop_lib.commit_to_device(episodes_lib.evaluation_episodes(
-                    c.eval_seed, c.eval_episodes, c.selection_episodes))
-                t = time.time()
-                jax.block_until_ready(programs.evaluate(states, hp, gen_params, episodes))
-                row["eval_first_s"] = round(time.time() - t, 2)
-                t = time.time()
-                jax.block_until_ready(programs.evaluate(states, hp, gen_params, episodes))
-                row["eval_s"] = round(time.time() - t, 2)
-                row["eval_episodes"] = c.eval_episodes + c.selection_episodes
-            print(json.dumps(row), flush=True)
-            results.append(row)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+    for matmul_dtype in dtypes:
+        for n_agents in [int(x) for x in args.agents.split(",")]:
+            for utd in sorted({cfg.utd, 0}, reverse=True):
+                c = dataclasses.replace(cfg, utd=utd, matmul_dtype=matmul_dtype)
+                row = measure(c, env, policy, n_agents, args, not args.skip_eval and utd == cfg.utd)
+                print(json.dumps(row), flush=True)
+                results.append(row)
+                if args.json:  # after every row, so a timed-out run keeps what it measured
+                    with open(args.json, "w") as f:
+                        json.dump(results, f, indent=2)
 
 
 if __name__ == "__main__":

@@ -43,6 +43,8 @@ PRESETS: dict[str, dict] = {
         eval_every=50_000,
         eval_episodes=100,
         selection_episodes=100,
+        # float32 until bf16 is timed on a GPU (docs/generator.md, "Matmul precision").
+        matmul_dtype="float32",
     ),
     "cpu": dict(
         hidden_width=256,
@@ -87,6 +89,8 @@ PRESETS: dict[str, dict] = {
         init_alpha=1.0,
         alpha_lr=1e-2,
         actor_delay_updates=1000,
+        # float32: bf16 is only checked for accuracy on CPU, not timed (docs/generator.md).
+        matmul_dtype="float32",
     ),
 }
 

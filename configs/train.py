@@ -8,6 +8,10 @@ baseline paper's published value where one exists).
 Float hyperparameters listed in FLOAT_HPARAMS are not baked into the compiled
 program: they travel as a pytree argument (dlsrl_jax.agent.Hparams), so a sweep
 vmaps over them (`--sweep lambda_inj=0,0.03,0.06,0.09`).
+
+`matmul_dtype` is static (compiled in): the compute precision of the generator's
+and the agents' matmuls, "float32" (default, both presets) or "bfloat16"
+(dlsrl_jax/precision.py, docs/generator.md "Matmul precision").
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from typing import Any
 
 from configs import presets as presets_lib
 from configs import tasks as tasks_lib
+from dlsrl_jax.precision import MATMUL_DTYPES
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
 GENERATORS = ("diffusion", "flow")
@@ -108,6 +113,10 @@ class TrainConfig:
     eval_seed: int = 0  # the evaluation episodes' seed (dlsrl_jax/episodes.py), apart from `seed`
     latent_regulariser: str = "entropy"  # alpha's term on z: "entropy" (paper) or "prior_kl"
     eval_mode: str = "sample"  # "sample": latents drawn from the actor; "mean": its squashed means
+    # Compute precision of the matmuls of the generator's Transformer and the agents' MLPs
+    # (actor, mapper, critics; DPPO's value MLP stays float32): "float32" or "bfloat16"
+    # (bf16 operands, float32 results, params and everything else float32).
+    matmul_dtype: str = "float32"
     out: str | None = None
     resume: bool = False
     checkpoints: bool = True
@@ -238,6 +247,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"unknown mapper bound {cfg.mapper_bound!r}; allowed: {list(MAPPER_BOUNDS)}")
     if not isinstance(cfg.mapper_shared_tokens, bool):
         raise ValueError(f"mapper_shared_tokens={cfg.mapper_shared_tokens!r} must be True or False")
+    if cfg.matmul_dtype not in MATMUL_DTYPES:
+        raise ValueError(f"unknown matmul dtype {cfg.matmul_dtype!r}; allowed: {list(MATMUL_DTYPES)}")
     if cfg.eval_mode not in EVAL_MODES:
         raise ValueError(f"unknown eval mode {cfg.eval_mode!r}; allowed: {list(EVAL_MODES)}")
     if cfg.preset not in presets_lib.PRESET_NAMES:

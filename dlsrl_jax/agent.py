@@ -33,6 +33,9 @@ Choices where the paper is silent (documented in docs/training.md):
     distillation target, min over Q_act's heads (conservative, as SAC's
     target). The actor maximises the min over Q_lat's heads.
   * Networks: MLPs with LayerNorm + Tanh after every hidden layer (DSRL).
+    `matmul_dtype` "bfloat16" computes their Dense matmuls in bf16 (float32
+    params, biases, LayerNorm, Tanh and outputs; dlsrl_jax/precision.py);
+    "float32" (default) is the computation of before, bit for bit.
 """
 
 from __future__ import annotations
@@ -49,6 +52,7 @@ import optax
 from flax import struct
 
 from configs.train import FLOAT_HPARAMS, TrainConfig
+from dlsrl_jax import precision
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 _LOG_2 = math.log(2.0)
@@ -114,6 +118,10 @@ class AgentSpec:
     critic_ensemble: int = 2
     batch_size: int = 64
     latent_regulariser: str = "entropy"  # "entropy" (paper) or "prior_kl" (KL to N(0, I))
+    matmul_dtype: str = "float32"  # compute precision of the MLPs' matmuls (precision.MATMUL_DTYPES)
+
+    def __post_init__(self):
+        precision.check_matmul_dtype(self.matmul_dtype)
 
     @property
     def prior_kl(self) -> bool:
@@ -160,7 +168,8 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
         hidden_layers=cfg.hidden_layers, mapper_width=cfg.mapper_width,
         mapper_shared_tokens=cfg.mapper_shared_tokens, mapper_bound=cfg.mapper_bound,
         critic_ensemble=cfg.critic_ensemble,
-        batch_size=cfg.batch_size, latent_regulariser=cfg.latent_regulariser)
+        batch_size=cfg.batch_size, latent_regulariser=cfg.latent_regulariser,
+        matmul_dtype=cfg.matmul_dtype)
 
 
 # ----------------------------------------------------------------------------
@@ -169,24 +178,30 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
 
 
 class MLP(nn.Module):
-    """Dense -> LayerNorm -> Tanh, `depth` times, then a linear head (DSRL's MLP)."""
+    """Dense -> LayerNorm -> Tanh, `depth` times, then a linear head (DSRL's MLP).
+
+    matmul_dtype "bfloat16": each Dense multiplies in bf16 with a float32 result
+    (precision.flax_dense_kwargs); params, bias add, LayerNorm and Tanh stay float32.
+    """
 
     width: int
     depth: int
     out_dim: int
     out_init_std: float | None = None  # None: lecun normal
+    matmul_dtype: str = "float32"
 
     @nn.compact
     def __call__(self, x):
+        dense = precision.flax_dense_kwargs(self.matmul_dtype)
         for _ in range(self.depth):
-            x = nn.Dense(self.width)(x)
+            x = nn.Dense(self.width, **dense)(x)
             x = nn.LayerNorm()(x)
             x = jnp.tanh(x)
         if self.out_init_std is None:
-            head = nn.Dense(self.out_dim)
+            head = nn.Dense(self.out_dim, **dense)
         else:
             head = nn.Dense(self.out_dim, kernel_init=nn.initializers.normal(self.out_init_std),
-                            bias_init=nn.initializers.zeros)
+                            bias_init=nn.initializers.zeros, **dense)
         return head(x)
 
 
@@ -196,16 +211,17 @@ def _actor_net(spec: AgentSpec) -> MLP:
     # of std 1e-2 already shifted each z dimension by ~0.3 state-dependently (KL ~2 nats
     # from N(0, I)), which cost the Lift base policy 16 of its 46 points before any update.
     out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u)
-    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=0.0)
+    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=0.0,
+               matmul_dtype=spec.matmul_dtype)
 
 
 def _mapper_net(spec: AgentSpec) -> MLP:
     # Small init of the last layer: f starts at ~0 (std 1e-3, DLSRL config).
-    return MLP(spec.mapper_width, 2, spec.f_size, out_init_std=1e-3)
+    return MLP(spec.mapper_width, 2, spec.f_size, out_init_std=1e-3, matmul_dtype=spec.matmul_dtype)
 
 
 def _critic_net(spec: AgentSpec) -> MLP:
-    return MLP(spec.hidden_width, spec.hidden_layers, 1)
+    return MLP(spec.hidden_width, spec.hidden_layers, 1, matmul_dtype=spec.matmul_dtype)
 
 
 def _latent_critic_in_dim(spec: AgentSpec) -> int:

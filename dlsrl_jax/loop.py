@@ -188,6 +188,8 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
                          f"{policy.obs_dim}")
     if env.action_size != policy.action_dim:
         raise ValueError(f"env action_size {env.action_size} != generator action_dim {policy.action_dim}")
+    if policy.matmul_dtype != cfg.matmul_dtype:  # the same params, another static compute precision
+        policy = policy.with_matmul_dtype(cfg.matmul_dtype)
     algo = algos.make(cfg, env, policy)
     n_envs = cfg.num_envs
     horizon = policy.horizon

@@ -94,11 +94,19 @@ def setting_label(run: AgentRun) -> str:
     return ", ".join(f"{n}={_fmt(v)}" for n, v in run.setting.items()) or "all seeds"
 
 
+IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32"}
+
+
 def config_identity(cfg: TrainConfig) -> dict:
     """The config fields that define the computation (not where/whether to resume)."""
     d = cfg.to_json()
     for k in ("out", "resume", "checkpoints"):
         d.pop(k, None)
+    # Fields added after runs were made are left out at their default value, so those runs
+    # (whose saved identity lacks them) still resume and still count as done.
+    for k, default in IDENTITY_OMITTED_AT_DEFAULT.items():
+        if d.get(k) == default:
+            d.pop(k)
     return d
 
 

@@ -50,7 +50,13 @@ class GeneratorConfig:
             raise ValueError(f"num_sample_steps={self.num_sample_steps} must be in [1, 1000].")
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "net": dataclasses.asdict(self.net),
+        """What a checkpoint records: the architecture, without the compute precision.
+
+        matmul_dtype is a run's choice (TrainConfig.matmul_dtype), not a property of
+        the trained weights, so it is left out and a loaded policy computes in float32.
+        """
+        net = {k: v for k, v in dataclasses.asdict(self.net).items() if k != "matmul_dtype"}
+        return {"kind": self.kind, "net": net,
                 "num_sample_steps": self.num_sample_steps,
                 "num_train_steps": self.num_train_steps}
 
@@ -112,6 +118,18 @@ class FrozenPolicy:
         config = dataclasses.replace(self.config, num_sample_steps=int(num_sample_steps))
         return dataclasses.replace(self, config=config)
 
+    @property
+    def matmul_dtype(self) -> str:
+        return self.config.net.matmul_dtype
+
+    def with_matmul_dtype(self, matmul_dtype: str) -> "FrozenPolicy":
+        """The same policy (same params) whose Transformer matmuls compute at `matmul_dtype`.
+
+        "float32" (default) or "bfloat16" (dlsrl_jax/precision.py); ValueError otherwise.
+        """
+        net = dataclasses.replace(self.config.net, matmul_dtype=matmul_dtype)
+        return dataclasses.replace(self, config=dataclasses.replace(self.config, net=net))
+
     def sample_normalized(self, params: Params, obs: jax.Array, z: jax.Array,
                           delta: jax.Array | None = None, inject_mask: jax.Array | None = None,
                           *, inject: bool = True) -> jax.Array:
@@ -160,13 +178,13 @@ def make_config(obs_dim: int, action_dim: int = 7, kind: str = "diffusion", *,
                 horizon: int = 4, width: int = 128, num_blocks: int = 4, num_heads: int = 4,
                 mlp_ratio: int = 4, time_embed_dim: int = 64,
                 num_sample_steps: int | None = None,
-                num_train_steps: int = 20) -> GeneratorConfig:
+                num_train_steps: int = 20, matmul_dtype: str = "float32") -> GeneratorConfig:
     """GeneratorConfig with the paper's defaults (4 blocks, width 128, 4 heads, H = 4)."""
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r} is not one of {KINDS}.")
     net = TransformerConfig(obs_dim=obs_dim, action_dim=action_dim, horizon=horizon, width=width,
                             num_blocks=num_blocks, num_heads=num_heads, mlp_ratio=mlp_ratio,
-                            time_embed_dim=time_embed_dim)
+                            time_embed_dim=time_embed_dim, matmul_dtype=matmul_dtype)
     if num_sample_steps is None:
         num_sample_steps = DEFAULT_NUM_SAMPLE_STEPS[kind]
     return GeneratorConfig(kind=kind, net=net, num_sample_steps=num_sample_steps,
@@ -178,7 +196,7 @@ def init_policy(key: chex.PRNGKey, obs_dim: int, action_dim: int = 7, kind: str 
     """An untrained FrozenPolicy (random net, identity normaliser unless given).
 
     `arch` keywords: horizon, width, num_blocks, num_heads, mlp_ratio,
-    time_embed_dim, num_sample_steps, num_train_steps.
+    time_embed_dim, num_sample_steps, num_train_steps, matmul_dtype.
     """
     config = make_config(obs_dim, action_dim, kind, **arch)
     if normalizer_stats is None:

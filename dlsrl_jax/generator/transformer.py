@@ -23,6 +23,19 @@ each block l, applies Eq. 8 of the paper:
 with delta (B, N_a, d_h) the same at every selected block. The plain
 network (no injection) is the same computation with delta = 0, so the two
 agree bit for bit by construction.
+
+`TransformerConfig.matmul_dtype` ("float32" default, or "bfloat16") is the
+compute precision of the blocks' four Dense layers (qkv, attn_out, mlp_up,
+mlp_down; about 99% of the FLOPs; dlsrl_jax/precision.py): with bf16 their
+operands are cast to bf16 and their results are float32, while parameters,
+biases, layer norms, softmax, the residual stream and the output stay float32.
+The input embeddings, the two attention einsums (over 6 tokens) and the
+output head always compute in float32: together under 2% of the FLOPs, but in
+bf16 the embeddings alone (which round the noisy chunk x_t and the observation,
+passed straight into the predicted epsilon) gave most of the error, and the
+einsums a quarter of the rest (docs/generator.md, "Matmul precision"). It is
+static configuration, not architecture: checkpoints do not record it
+(GeneratorConfig.to_dict), and FrozenPolicy.with_matmul_dtype sets it.
 """
 
 from __future__ import annotations
@@ -35,6 +48,8 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from dlsrl_jax import precision
+
 Params = dict[str, Any]
 
 # Number of context (non-action) tokens: observation condition + time.
@@ -43,7 +58,11 @@ NUM_CONTEXT_TOKENS = 2
 
 @dataclasses.dataclass(frozen=True)
 class TransformerConfig:
-    """Static architecture of the denoiser (hashable, so it can be a jit static arg)."""
+    """Static architecture of the denoiser (hashable, so it can be a jit static arg).
+
+    matmul_dtype is not architecture but the matmuls' compute precision (module
+    docstring); it is here because every forward function already takes the config.
+    """
 
     obs_dim: int
     action_dim: int = 7
@@ -53,8 +72,10 @@ class TransformerConfig:
     num_heads: int = 4
     mlp_ratio: int = 4
     time_embed_dim: int = 64  # sinusoidal features before the time MLP
+    matmul_dtype: str = "float32"  # "float32" or "bfloat16" (precision.MATMUL_DTYPES)
 
     def __post_init__(self):
+        precision.check_matmul_dtype(self.matmul_dtype)
         checks = {
             "obs_dim": self.obs_dim >= 1,
             "action_dim": self.action_dim >= 1,
@@ -140,8 +161,9 @@ def init_transformer(key: chex.PRNGKey, cfg: TransformerConfig) -> Params:
 # ----------------------------------------------------------------------------
 
 
-def _dense(p: Params, x: jax.Array) -> jax.Array:
-    return x @ p["kernel"] + p["bias"]
+def _dense(p: Params, x: jax.Array, matmul_dtype: str) -> jax.Array:
+    """x W + b, the matmul at `matmul_dtype` (float32 result), the bias added in float32."""
+    return precision.matmul(x, p["kernel"], matmul_dtype) + p["bias"]
 
 
 def _layer_norm(p: Params, x: jax.Array, eps: float = 1e-5) -> jax.Array:
@@ -167,23 +189,26 @@ def attention_mask(cfg: TransformerConfig) -> jax.Array:
     return is_action[:, None] | ~is_action[None, :]
 
 
-def _self_attention(p: Params, x: jax.Array, mask: jax.Array, num_heads: int) -> jax.Array:
+def _self_attention(p: Params, x: jax.Array, mask: jax.Array, num_heads: int,
+                    matmul_dtype: str) -> jax.Array:
+    """Masked multi-head self-attention: projections at `matmul_dtype`; scores, softmax and
+    the weighted sum in float32 (T = 6 tokens: a negligible share of the FLOPs)."""
     b, t, d = x.shape
     head_dim = d // num_heads
-    qkv = _dense(p["qkv"], x).reshape(b, t, 3, num_heads, head_dim)
+    qkv = _dense(p["qkv"], x, matmul_dtype).reshape(b, t, 3, num_heads, head_dim)
     q, k, v = qkv[:, :, 0], qkv[:, :, 1], qkv[:, :, 2]  # (B, T, heads, hd)
     logits = jnp.einsum("bqhd,bkhd->bhqk", q, k) / math.sqrt(head_dim)
     logits = jnp.where(mask[None, None], logits, jnp.finfo(logits.dtype).min)
     weights = jax.nn.softmax(logits, axis=-1)
     out = jnp.einsum("bhqk,bkhd->bqhd", weights, v).reshape(b, t, d)
-    return _dense(p["attn_out"], out)
+    return _dense(p["attn_out"], out, matmul_dtype)
 
 
-def _block(p: Params, x: jax.Array, mask: jax.Array, num_heads: int) -> jax.Array:
-    """T^(l) of Eq. 7: a frozen pre-LN Transformer block."""
-    x = x + _self_attention(p, _layer_norm(p["ln_attn"], x), mask, num_heads)
-    hidden = jax.nn.gelu(_dense(p["mlp_up"], _layer_norm(p["ln_mlp"], x)))
-    return x + _dense(p["mlp_down"], hidden)
+def _block(p: Params, x: jax.Array, mask: jax.Array, num_heads: int, matmul_dtype: str) -> jax.Array:
+    """T^(l) of Eq. 7: a frozen pre-LN Transformer block (residual stream in float32)."""
+    x = x + _self_attention(p, _layer_norm(p["ln_attn"], x), mask, num_heads, matmul_dtype)
+    hidden = jax.nn.gelu(_dense(p["mlp_up"], _layer_norm(p["ln_mlp"], x), matmul_dtype))
+    return x + _dense(p["mlp_down"], hidden, matmul_dtype)
 
 
 # ----------------------------------------------------------------------------
@@ -193,12 +218,13 @@ def _block(p: Params, x: jax.Array, mask: jax.Array, num_heads: int) -> jax.Arra
 
 def _embed(params: Params, cfg: TransformerConfig, obs: jax.Array, x_noisy: jax.Array,
            time: jax.Array) -> jax.Array:
-    """Token sequence (B, T, d_h) before the first block."""
-    obs_token = _dense(params["obs_embed"], obs)[:, None, :]
+    """Token sequence (B, T, d_h) before the first block; always float32 (module docstring)."""
+    f32 = "float32"  # not cfg.matmul_dtype: the embeddings read x_t and obs, kept exact
+    obs_token = _dense(params["obs_embed"], obs, f32)[:, None, :]
     time_features = sinusoidal_embedding(time, cfg.time_embed_dim)
     time_token = _dense(params["time_mlp_out"],
-                        jax.nn.gelu(_dense(params["time_mlp_in"], time_features)))[:, None, :]
-    action_tokens = _dense(params["action_embed"], x_noisy)
+                        jax.nn.gelu(_dense(params["time_mlp_in"], time_features, f32)), f32)[:, None, :]
+    action_tokens = _dense(params["action_embed"], x_noisy, f32)
     tokens = jnp.concatenate([obs_token, time_token, action_tokens], axis=1)
     return tokens + params["position"][None]
 
@@ -247,7 +273,7 @@ def transformer_hidden_states(
 
     def scan_block(h, block_inputs):
         block_params, mask_l = block_inputs
-        h = _block(block_params, h, mask, cfg.num_heads)  # Eq. 7
+        h = _block(block_params, h, mask, cfg.num_heads, cfg.matmul_dtype)  # Eq. 7
         if inject:
             h = h + mask_l * delta_full  # Eq. 8, zero at context positions
         return h, (h if return_all else None)
@@ -278,7 +304,8 @@ def transformer_apply(
     hidden = transformer_hidden_states(params, cfg, obs, x_noisy, time, delta, inject_mask,
                                        inject=inject)
     action_hidden = hidden[:, NUM_CONTEXT_TOKENS:]
-    out = _dense(params["head"], _layer_norm(params["ln_out"], action_hidden))
+    # The head (d_h -> d_a, a negligible share of the FLOPs) stays float32 like the embeddings.
+    out = _dense(params["head"], _layer_norm(params["ln_out"], action_hidden), "float32")
     chex.assert_shape(out, (obs.shape[0], cfg.horizon, cfg.action_dim))
     return out
 
