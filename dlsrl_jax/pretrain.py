@@ -240,9 +240,10 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
 
 
 def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
-    """A jitted fn(params, key) -> (success (B,), episode_length (B,)) for `batch_size` episodes.
+    """A jitted fn(params, key, noise_scale=1) -> (success (B,), episode_length (B,)) for `batch_size` episodes.
 
-    Each chunk: z ~ N(0, I), a = G_phi(o, z) (no injection), all H actions
+    Each chunk: z ~ s N(0, I) (s = noise_scale, 1 unless the noise
+    sensitivity is measured), a = G_phi(o, z) (no injection), all H actions
     executed, then re-plan. An episode succeeds if any step's success
     predicate held before the episode ended; its length is the number of
     control steps until done (success or `max_episode_steps`).
@@ -253,7 +254,7 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
     step = jax.vmap(env.step)
 
     @jax.jit
-    def evaluate(params, key):
+    def evaluate(params, key, noise_scale=1.0):
         k_reset, k_noise = jax.random.split(key)
         state = reset(jax.random.split(k_reset, batch_size))
         done = jnp.zeros((batch_size,), bool)
@@ -262,7 +263,7 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
 
         def chunk_step(carry, chunk_key):
             state, done, success, length = carry
-            z = jax.random.normal(chunk_key, (batch_size, horizon, action_dim))
+            z = noise_scale * jax.random.normal(chunk_key, (batch_size, horizon, action_dim))
             actions = policy.sample(params, state.obs, z)
 
             def env_step(carry, action):
@@ -286,7 +287,7 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
 
 def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
                       batch_size: int = 200, progress: bool = True):
-    """fn(params, seed) -> {success_rate, mean_episode_length, ...} over `num_episodes`.
+    """fn(params, seed, noise_scale=1) -> {success_rate, mean_episode_length, ...} over `num_episodes`.
 
     Compiled once (params are an argument), so probes during training and the
     final evaluation reuse the same program.
@@ -303,13 +304,13 @@ def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
     num_batches = math.ceil(num_episodes / batch_size)
     evaluate = make_evaluator(policy, env, batch_size)
 
-    def run(params, seed: int) -> dict:
+    def run(params, seed: int, noise_scale: float = 1.0) -> dict:
         keys = jax.random.split(jax.random.PRNGKey(seed), num_batches)
         successes, lengths = [], []
         t0 = time.time()
         for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True,
                       leave=False):
-            success, length = evaluate(params, k)
+            success, length = evaluate(params, k, noise_scale)
             successes.append(np.asarray(success))
             lengths.append(np.asarray(length))
         success = np.concatenate(successes)[:num_episodes]

@@ -73,6 +73,7 @@ def _assert_rows_match(one: dict, many: dict, exact: bool):
                     np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-5, err_msg=f"{name} {k}")
 
 
+@pytest.mark.slow  # ~110 s on the 2-core CI machine (a 4-device subprocess compiles two programs)
 def test_sharded_sweep_equals_unsharded():
     """Four vmapped agents split over four devices give each agent the same metrics
     (up to float rounding: XLA may fuse the partitioned program differently)."""

@@ -1,0 +1,66 @@
+"""Success of a shipped base policy when its initial noise is scaled: z = s N(0, I).
+
+A frozen policy that only succeeds near s = 1 leaves a noise-steering agent
+(DSRL's z branch) little room before it leaves the region the policy was
+trained on; docs/generator.md reports one row per shipped policy. Run by hand:
+
+    python benchmarks/noise_sensitivity.py --env=lift_mjx --generator=diffusion
+    python benchmarks/noise_sensitivity.py --env=lift_mjx --generator=flow --episodes=100
+
+Episodes are the policy's own evaluation episodes (its metadata's eval seed),
+so the s = 1 column reproduces the shipped success rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+sys.path.insert(0, ".")  # run from the repository root
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--env", required=True, help="task of the shipped policy, e.g. lift_mjx")
+    p.add_argument("--generator", required=True, choices=("diffusion", "flow"))
+    p.add_argument("--scales", default="0,0.6,0.8,1.0,1.2",
+                   help="comma-separated noise scales s, each in [0, 10]")
+    p.add_argument("--episodes", type=int, default=200, help="episodes per scale (1..5000)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="episode seed (default: the policy's eval seed)")
+    p.add_argument("--json", default=None, help="also write the rows here")
+    a = p.parse_args(argv)
+    try:
+        a.scales = [float(s) for s in a.scales.split(",") if s]
+    except ValueError:
+        p.error(f"--scales={a.scales!r}: comma-separated numbers expected")
+    if not a.scales or any(not 0.0 <= s <= 10.0 for s in a.scales):
+        p.error("--scales: each scale must be in [0, 10]")
+    if not 1 <= a.episodes <= 5000:
+        p.error(f"--episodes={a.episodes}: must be in 1..5000")
+    return a
+
+
+def main(argv=None) -> list[dict]:
+    a = parse_args(argv)
+    from dlsrl_jax import generator
+    from dlsrl_jax.pretrain import episode_evaluator
+
+    policy = generator.load(a.env, a.generator)
+    seed = a.seed if a.seed is not None else int(policy.metadata["eval"]["seed"])
+    run = episode_evaluator(policy, a.env, a.episodes, batch_size=min(200, a.episodes))
+    rows = []
+    for s in a.scales:
+        r = run(policy.params, seed, s)
+        rows.append(dict(env=a.env, generator=a.generator, noise_scale=s, **r))
+        print(f"{a.env} {a.generator} s={s:<4} success {r['success_rate']:.3f} "
+              f"mean length {r['mean_episode_length']:.1f} ({r['eval_seconds']} s)", flush=True)
+        if a.json:  # after every row: an interrupted run keeps what it measured
+            pathlib.Path(a.json).write_text(json.dumps(rows, indent=1))
+    return rows
+
+
+if __name__ == "__main__":
+    main()
