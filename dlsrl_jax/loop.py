@@ -285,6 +285,9 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         return rollout_episodes(env, act, episodes, horizon)
 
     def evaluate_any(states, hp, gen_params, base, episodes):
+        """Every agent on `episodes`: shared ((n, 2) keys) or per agent ((agents, n, 2) keys)."""
+        if episodes.reset_keys.ndim == 3:
+            return jax.vmap(lambda s, h, e: evaluate_one(s, h, gen_params, base, e))(states, hp, episodes)
         return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base, episodes))(states, hp)
 
     evaluate_jit = jax.jit(evaluate_any)

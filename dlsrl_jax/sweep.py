@@ -144,7 +144,9 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     agents = enumerate_agents(cfg, out_dir)
     hp = agent_lib.stack_hparams([a.hparams for a in agents])
     programs = loop_lib.cached_programs(cfg, env, policy)
-    episodes = episodes_lib.evaluation_episodes(cfg.eval_seed, cfg.eval_episodes, cfg.selection_episodes)
+    # each agent is scored on its training seed's episodes (paired with other methods' same seed)
+    episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,
+                                           cfg.selection_episodes)
     n_intervals = 0 if cfg.algo == "base" else cfg.num_intervals(policy.horizon)
     steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
     latest = out_dir / "checkpoints" / "latest"
@@ -304,7 +306,8 @@ def _save_if_best(a: AgentRun, row: dict, params, best: dict[str, float]) -> Non
 def place_arguments(placement: distributed.Placement | None, states, hp, gen_params, episodes=None):
     """Put the programs' arguments where they run: the placement's meshes, or one device.
 
-    The evaluation episodes (optional) are shared by every agent, like the generator's params.
+    The evaluation episodes (optional; per agent, or shared by every agent) are replicated,
+    like the generator's params.
     """
     if placement is None:
         placed = loop_lib.commit_to_device((states, hp, gen_params, episodes))

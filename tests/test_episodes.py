@@ -114,3 +114,34 @@ def test_an_episode_does_not_depend_on_its_batch(two_programs):
     agent = [np.asarray(programs.evaluate(states, hp, shared_policy().params, loop_lib.commit_to_device(
         ep.evaluation_episodes(5, n_r, n_s)))["length"]) for n_r, n_s in ((6, 4), (8, 2))]
     np.testing.assert_array_equal(agent[0][:, :6], agent[1][:, :6])
+
+
+def test_each_training_seed_has_its_own_episodes_shared_by_every_method():
+    """Training runs score seed k on seed k's families: other initial states than seed j's (and
+    than the seed-independent family), the same for every method or sweep setting of seed k."""
+    as_set = lambda e: {tuple(np.round(o, 6)) for o in _initial_obs(e)}  # noqa: E731
+    seed0, seed1 = (ep.family_episodes(0, ep.REPORTING, 30, training_seed=k) for k in (0, 1))
+    assert not as_set(seed0) & as_set(seed1)
+    assert not as_set(seed0) & as_set(ep.family_episodes(0, ep.REPORTING, 30))
+    assert not as_set(seed0) & as_set(ep.family_episodes(0, ep.SELECTION, 30, training_seed=0))
+    stacked = ep.agent_episodes(0, [0, 1, 0], 30, 0)  # e.g. two sweep settings of seed 0
+    assert stacked.reset_keys.shape == (3, 30, 2)
+    for i, k in enumerate((0, 1, 0)):
+        mine = ep.evaluation_episodes(0, 30, 0, training_seed=k)
+        np.testing.assert_array_equal(np.asarray(stacked.reset_keys[i]), np.asarray(mine.reset_keys))
+        np.testing.assert_array_equal(np.asarray(stacked.act_keys[i]), np.asarray(mine.act_keys))
+    with pytest.raises(ValueError, match="training_seed"):
+        ep.family_episodes(0, ep.REPORTING, 3, training_seed=-1)
+
+
+def test_per_agent_episodes_evaluate_each_agent_on_its_own(two_programs):
+    """Episodes with an agent axis ((agents, n, 2) keys, what training runs pass) give each agent
+    the results of evaluating it alone on its seed's episodes."""
+    programs, states, hp = two_programs["dsrl"]
+    params = shared_policy().params
+    mine = ep.evaluation_episodes(11, 6, 4, training_seed=3)
+    alone = jax.device_get(programs.evaluate_base(states, hp, params, loop_lib.commit_to_device(mine)))
+    stacked = jax.device_get(programs.evaluate_base(
+        states, hp, params, loop_lib.commit_to_device(ep.agent_episodes(11, [3], 6, 4))))
+    for key in ("success", "length"):
+        np.testing.assert_array_equal(alone[key], stacked[key])

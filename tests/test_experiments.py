@@ -37,7 +37,8 @@ def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
                               methods=["base", "dlsrl_lambda"], seeds=3, eval_seed=0)
     # the lambda grid (4 values) x one seed per program at 4 agents per program
     assert [r.label for r in fig7] == ["lift_mjx base"] + [f"lift_mjx dlsrl_lambda seed {s}" for s in range(3)]
-    assert [r.num_agents for r in fig7] == [1, 4, 4, 4] and fig7[1].work == 4 * 80_000
+    # the base policy is evaluated on every seed's episodes: 3 agents
+    assert [r.num_agents for r in fig7] == [3, 4, 4, 4] and fig7[1].work == 4 * 80_000
     assert dict(fig7[1].config.sweep)["lambda_inj"] == (0.0, 0.03, 0.06, 0.09)
     gpu = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig7"], exp_cfg.SCALES["gpu"], tmp_path, envs=("can_mjx",),
                              methods=["dlsrl_lambda"], seeds=5, eval_seed=0)
@@ -150,18 +151,21 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     assert cli.main(argv, loaders=TOY) == 0
     printed = capsys.readouterr().out
     assert "dlsrl seed 1: resumed" in printed and "dlsrl seed 0: ran" in printed
+    firsts: dict[int, set] = {}
     for r in plan:
         assert (r.directory / plan_lib.DONE_FILE).exists()
-        rows = io_lib.read_metrics(r.directory / "metrics.jsonl")
-        assert [x["env_steps"] for x in rows] == ([0] if r.config.algo == "base" else [0, 32, 64, 96])
+        for agent in sweep.enumerate_agents(r.config, r.directory):
+            rows = io_lib.read_metrics(agent.directory / "metrics.jsonl")
+            assert [x["env_steps"] for x in rows] == ([0] if r.config.algo == "base" else [0, 32, 64, 96])
+            firsts.setdefault(agent.seed, set()).add(tuple(rows[0]["reporting_length"]))
     assert (out / "fig4.png").exists() and (out / ".gitignore").read_text() == "checkpoints/\n"
     table = (out / "fig4.md").read_text()
     assert "## lift_mjx" in table and "| dlsrl | 2 x 6 |" in table and "running" not in table
     manifest = json.loads((out / "experiment.json").read_text())
     assert manifest["methods"] == ["base", "dlsrl"] and len(manifest["runs"]) == 3
-    # the base run's and every trained run's first row: the same reporting episodes, episode by episode
-    firsts = {tuple(io_lib.read_metrics(r.directory / "metrics.jsonl")[0]["reporting_success"]) for r in plan}
-    assert len(firsts) == 1
+    # the base run's seed k and the trained seed k's first row: the same reporting episodes,
+    # episode by episode (the base policy on seed k's episodes)
+    assert sorted(firsts) == [0, 1] and all(len(v) == 1 for v in firsts.values())
     before = (out / "summary.json").read_text()
     assert cli.main(argv, loaders=runner.Loaders(env=None, policy=None)) == 0  # all done: nothing loaded
     assert ": ran" not in capsys.readouterr().out and (out / "summary.json").read_text() == before

@@ -79,10 +79,13 @@ def test_sweep_trains_all_agents_in_one_program(lambda_sweep):
 def test_sweep_agents_follow_their_own_hyperparameters_and_seeds(lambda_sweep):
     _, _, result, _ = lambda_sweep
     by = {(a.hparams["lambda_inj"], a.seed): result.rows[a.name] for a in result.agents}
-    # the base-policy row is the same for every agent, seed and setting: the eval seed's
-    # episodes, episode by episode (dlsrl_jax/episodes.py)
-    bases = [(r[0]["reporting_success"], r[0]["reporting_length"]) for r in by.values()]
-    assert all(b == bases[0] for b in bases)
+    # the base-policy row is the same for every setting of one seed (that seed's episodes,
+    # episode by episode, dlsrl_jax/episodes.py); the other seed is scored on other episodes
+    base = {key: (r[0]["reporting_success"], r[0]["reporting_length"]) for key, r in by.items()}
+    seeds = sorted({seed for _, seed in base})
+    for seed in seeds:
+        assert len({str(b) for (_, s), b in base.items() if s == seed}) == 1
+    assert len({str(base[(0.0, s)]) for s in seeds}) == len(seeds)
     # lambda_inj = 0 injects nothing: its adapter modulation is exactly 0; lambda 0.5 acts
     assert by[(0.0, 0)][-1]["delta_abs"] == 0.0 and by[(0.5, 0)][-1]["delta_abs"] > 0.0
     # the two seeds of one setting are different agents

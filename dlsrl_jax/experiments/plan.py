@@ -76,10 +76,9 @@ def run_config(env: str, method: exp_cfg.Method, generator: str, scale: exp_cfg.
                seeds: tuple[int, ...], eval_seed: int, directory: pathlib.Path) -> TrainConfig:
     """The validated TrainConfig of one run (what train.py would resolve from its flags)."""
     overrides = dict(scale.overrides)
-    base = method.algo == "base"
     return config_lib.resolve(
         env, scale.preset, **overrides, algo=method.algo, generator=generator, seed=seeds[0],
-        seeds=1 if base else len(seeds), sweep=method.sweep, eval_seed=eval_seed, out=str(directory),
+        seeds=len(seeds), sweep=method.sweep, eval_seed=eval_seed, out=str(directory),
         checkpoints=True, resume=False)
 
 
@@ -95,7 +94,9 @@ def make_plan(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, out: pathlib
             settings = 1
             for _, values in method.sweep:
                 settings *= len(values)
-            groups = [(0,)] if method.algo == "base" else seed_groups(seeds, settings, per_program)
+            # the base policy: one evaluation-only program over every seed (each seed's own
+            # episodes, so that every trained seed has its paired base score)
+            groups = [tuple(range(seeds))] if method.algo == "base" else seed_groups(seeds, settings, per_program)
             for group in groups:
                 sub = "base" if method.algo == "base" else f"{name}/seeds={group[0]}-{group[-1]}"
                 directory = out / env / sub
