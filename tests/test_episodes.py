@@ -86,14 +86,16 @@ def two_programs():
 
 
 def test_base_policy_is_paired_across_algorithms_and_training_seeds(two_programs):
-    episodes = loop_lib.commit_to_device(ep.evaluation_episodes(11, 6, 4))
+    # per-agent episodes of one training seed (the layout training runs pass, so these calls share
+    # test_loop's compiled evaluation and its no-recompilation count holds in a whole-suite run)
+    episodes = loop_lib.commit_to_device(ep.agent_episodes(11, [0], 6, 4))
     results = [jax.device_get(p.evaluate_base(s, h, shared_policy().params, episodes))
                for p, s, h in two_programs.values()]
     for key in ("success", "length"):
         np.testing.assert_array_equal(results[0][key], results[1][key])
     other_seed = jax.device_get(two_programs["dsrl"][0].evaluate_base(
         two_programs["dsrl"][1], two_programs["dsrl"][2], shared_policy().params,
-        loop_lib.commit_to_device(ep.evaluation_episodes(12, 6, 4))))
+        loop_lib.commit_to_device(ep.agent_episodes(12, [0], 6, 4))))
     assert not np.array_equal(other_seed["length"], results[0]["length"])
 
 
@@ -112,7 +114,7 @@ def test_an_episode_does_not_depend_on_its_batch(two_programs):
     assert len(set(a.tolist())) > 2  # the outcomes do depend on the keys
     programs, states, hp = two_programs["dlsrl"]
     agent = [np.asarray(programs.evaluate(states, hp, shared_policy().params, loop_lib.commit_to_device(
-        ep.evaluation_episodes(5, n_r, n_s)))["length"]) for n_r, n_s in ((6, 4), (8, 2))]
+        ep.agent_episodes(5, [0], n_r, n_s)))["length"]) for n_r, n_s in ((6, 4), (8, 2))]
     np.testing.assert_array_equal(agent[0][:, :6], agent[1][:, :6])
 
 
