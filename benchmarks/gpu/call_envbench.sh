@@ -6,7 +6,7 @@
 source benchmarks/gpu/setup.sh || exit 1
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3
 T=${BENCH_TIMEOUT:-540}
-for env in lift_mjx can_mjx square_mjx; do
+for env in ${ENVS:-lift_mjx can_mjx square_mjx}; do
   timeout $T python3 benchmarks/env_throughput.py --envs=$env --batch-sizes=${BATCHES:-1024,4096,16384} \
     --steps=20 --repeats=2 --classic-steps=50 --out=$OUT/env_throughput_$env.json \
     > $OUT/env_throughput_$env.log 2>&1 &
