@@ -64,7 +64,9 @@ RECIPES: dict[str, PretrainRecipe] = {
     # 300 steps (probe: 46 % over 50 episodes).
     # On the rebuilt (slower, robosuite-like) hand the CPU probes went 2 % (300 steps),
     # 33.5 % (500), 97 % (1k), 99 % (2k): the band is crossed between 500 and 1k steps, so
-    # probes come every 250 steps.
+    # probes come every 250 steps. Flow crosses its band between 300 (18 %) and 400 (77.5-88.5 %)
+    # steps: the shipped lift_mjx_flow is the 350-step policy of this schedule (--probe-every=350
+    # --steps-per-call=50; 45.0 % over 200 episodes).
     "lift_mjx": PretrainRecipe(episodes=50, steps=5_000, batch_size=128, num_train_steps=20,
                                probe_first=0, probe_every=250, target_success=(0.40, 0.70)),
     # Can: the GPU recipe of the shipped can_mjx_diffusion and can_mjx_flow (one NVIDIA H200,
