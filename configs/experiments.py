@@ -127,7 +127,10 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
           overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
                      ("selection_episodes", 50)),
           budget_fractions=(0.25, 0.5, 1.0),
-          reference_steps_per_second=(("lift_mjx", 80.0), ("can_mjx", 50.0), ("square_mjx", 50.0)),
+          # Lift: measured on the rebuilt envs (fig4's dlsrl, 3 agents, 20k env steps per agent and
+          # one evaluation in 1,472 s); Can and Square: estimates from the env's cost per control
+          # step relative to Lift's (docs/envs.md), no training run measured yet.
+          reference_steps_per_second=(("lift_mjx", 14.0), ("can_mjx", 8.0), ("square_mjx", 5.0)),
           cpu_sized=True),
     Scale("smoke", "cpu", seeds=1, agents_per_program=4,
           overrides=(("steps", 256), ("eval_every", 128), ("eval_episodes", 4), ("selection_episodes", 4),
