@@ -101,6 +101,10 @@ def build_parser() -> argparse.ArgumentParser:
       help="what alpha weighs on the noise branch: 'entropy' (the paper's -alpha log pi, towards "
       "--target-entropy) or 'prior_kl' (alpha KL(pi^z || N(0, I)), towards --target-kl: keeps z "
       "where the base policy's noise lies); " + _preset_default("latent_regulariser"))
+    a("--td-regulariser", choices=config_lib.TD_REGULARISERS, default=None,
+      help="'soft': the TD target subtracts alpha times that term at the next observation (SAC's "
+      "soft value, DSRL); 'none': it regularises the actor only and the critic learns the task's "
+      "return; " + _preset_default("td_regulariser"))
     a("--matmul-dtype", choices=config_lib.MATMUL_DTYPES, default=None,
       help="compute precision of the matmuls of the generator's Transformer and the agents' MLPs: "
       "'float32', or 'bfloat16' (bf16 operands, float32 results; params, layer norms, softmax and "
@@ -198,6 +202,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         hidden_layers=args.hidden_layers, mapper_width=args.mapper_width, u_dim=args.u_dim, inject_blocks=args.inject_blocks,
         sample_steps=args.sample_steps, policy_path=args.policy_path, eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, eval_mode=args.eval_mode, latent_regulariser=args.latent_regulariser,
+        td_regulariser=args.td_regulariser,
         actor_delay_updates=args.actor_delay_updates, resume=args.resume, checkpoints=not args.no_checkpoints,
         selection_episodes=args.selection_episodes, eval_seed=args.eval_seed, mapper_bound=args.mapper_bound,
         mapper_shared_tokens=False if args.per_token_features else None, matmul_dtype=args.matmul_dtype,

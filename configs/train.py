@@ -28,6 +28,7 @@ ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
 GENERATORS = ("diffusion", "flow")
 EVAL_MODES = ("sample", "mean")
 LATENT_REGULARISERS = ("entropy", "prior_kl")
+TD_REGULARISERS = ("soft", "none")
 MAPPER_BOUNDS = ("none", "tanh")
 
 # name -> (allowed closed range, help). These are the sweepable floats.
@@ -112,6 +113,9 @@ class TrainConfig:
     selection_episodes: int = 100  # selection episodes per evaluation (checkpoints/best, tuning); 0: none
     eval_seed: int = 0  # the evaluation episodes' seed (dlsrl_jax/episodes.py), apart from `seed`
     latent_regulariser: str = "entropy"  # alpha's term on z: "entropy" (paper) or "prior_kl"
+    # "soft" (SAC, DSRL): the TD target subtracts alpha times that term at o'; "none": it
+    # regularises the actor only, so the critic's values stay on the task reward's scale
+    td_regulariser: str = "soft"
     eval_mode: str = "sample"  # "sample": latents drawn from the actor; "mean": its squashed means
     # Compute precision of the matmuls of the generator's Transformer and the agents' MLPs
     # (actor, mapper, critics; DPPO's value MLP stays float32): "float32" or "bfloat16"
@@ -243,6 +247,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.latent_regulariser not in LATENT_REGULARISERS:
         raise ValueError(f"unknown latent regulariser {cfg.latent_regulariser!r}; allowed: "
                          f"{list(LATENT_REGULARISERS)}")
+    if cfg.td_regulariser not in TD_REGULARISERS:
+        raise ValueError(f"unknown TD regulariser {cfg.td_regulariser!r}; allowed: {list(TD_REGULARISERS)}")
     if cfg.mapper_bound not in MAPPER_BOUNDS:
         raise ValueError(f"unknown mapper bound {cfg.mapper_bound!r}; allowed: {list(MAPPER_BOUNDS)}")
     if not isinstance(cfg.mapper_shared_tokens, bool):

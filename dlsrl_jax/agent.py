@@ -118,6 +118,7 @@ class AgentSpec:
     critic_ensemble: int = 2
     batch_size: int = 64
     latent_regulariser: str = "entropy"  # "entropy" (paper) or "prior_kl" (KL to N(0, I))
+    td_regulariser: str = "soft"  # "soft": the TD target subtracts alpha x the regulariser; "none": not
     matmul_dtype: str = "float32"  # compute precision of the MLPs' matmuls (precision.MATMUL_DTYPES)
 
     def __post_init__(self):
@@ -169,7 +170,7 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
         mapper_shared_tokens=cfg.mapper_shared_tokens, mapper_bound=cfg.mapper_bound,
         critic_ensemble=cfg.critic_ensemble,
         batch_size=cfg.batch_size, latent_regulariser=cfg.latent_regulariser,
-        matmul_dtype=cfg.matmul_dtype)
+        td_regulariser=cfg.td_regulariser, matmul_dtype=cfg.matmul_dtype)
 
 
 # ----------------------------------------------------------------------------
@@ -461,6 +462,10 @@ def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat
                    next_actions: jax.Array | None) -> jax.Array:
     """y = r + (1 - terminal) gamma^k [min_i Q_targ_i(o', a') - alpha log pi(z' | o')] (sg).
 
+    The alpha term (log pi, or log pi - log N(0, I) with the prior-KL regulariser)
+    is the soft value of SAC and DSRL; with td_regulariser "none" it is left out
+    and the regulariser acts through the actor's loss alone (Eq. 10).
+
     a' = G(o', z', lambda A(u')) with (z', u') = lat_next from the *current* actor
     (decoded by the caller, batched with the distillation decode). Truncation
     (time limit) is not terminal: it bootstraps. k = executed steps of the chunk.
@@ -470,8 +475,9 @@ def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat
         q_next = q_act_values(spec, params.q_act_target, next_obs, next_actions)
     else:  # dsrl_sac: the critic's action is the noise itself
         q_next = q_lat_values(spec, params.q_lat_target, next_obs, lat_next.z, None)
-    alpha = jnp.exp(params.log_alpha)
-    v_next = jnp.min(q_next, axis=0) - alpha * lat_next.regulariser(spec)
+    v_next = jnp.min(q_next, axis=0)
+    if spec.td_regulariser == "soft":
+        v_next = v_next - jnp.exp(params.log_alpha) * lat_next.regulariser(spec)
     bootstrap = (1.0 - batch["terminal"]) * jnp.power(hp.discount, batch["discount_steps"])
     return jax.lax.stop_gradient(batch["reward"] + bootstrap * v_next)
 

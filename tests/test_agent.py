@@ -295,6 +295,30 @@ def test_td_target_is_constant_and_respects_termination(policy):
     np.testing.assert_allclose(np.asarray(v4), np.asarray(v2), rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("regulariser", ["entropy", "prior_kl"])
+def test_td_regulariser_none_leaves_alpha_out_of_the_target(policy, regulariser):
+    """soft: y = r + gamma^k [min Q' - alpha reg(z')]; none: y = r + gamma^k min Q' (same a')."""
+    soft = _spec(policy, "dlsrl", latent_regulariser=regulariser)
+    plain = _spec(policy, "dlsrl", latent_regulariser=regulariser, td_regulariser="none")
+    hp = _hp(discount=0.9)
+    params, _ = A.init_agent(soft, jax.random.PRNGKey(0), hp)
+    params = params.replace(log_alpha=jnp.log(jnp.float32(3.0)))
+    batch = _batch(soft, jax.random.PRNGKey(1))
+    lat_next = A.actor_latents(soft, params.actor, hp, batch["next_obs"], jax.random.PRNGKey(2))
+    next_actions = jax.random.uniform(jax.random.PRNGKey(3), (B,) + soft.z_shape, minval=-1, maxval=1)
+    y_soft = A.td_target_from(soft, params, hp, batch, lat_next, next_actions)
+    y_plain = A.td_target_from(plain, params, hp, batch, lat_next, next_actions)
+    gap = (np.asarray(y_plain) - np.asarray(y_soft)) / 0.9 ** 4
+    np.testing.assert_allclose(gap, 3.0 * np.asarray(lat_next.regulariser(soft)), rtol=1e-4, atol=1e-4)
+    assert np.all(np.abs(gap) > 1e-3)  # the two differ wherever the regulariser is non-zero
+    q_next = A.q_act_values(plain, params.q_act_target, batch["next_obs"], next_actions)
+    np.testing.assert_allclose(np.asarray(y_plain),
+                               np.asarray(batch["reward"] + 0.9 ** 4 * jnp.min(q_next, axis=0)), rtol=1e-5)
+    with pytest.raises(ValueError, match="TD regulariser"):
+        from configs import train as config_lib
+        config_lib.resolve("lift_mjx", "cpu", td_regulariser="hard")
+
+
 def test_entropy_is_on_the_noise_branch_only(policy):
     spec = _spec(policy, "dlsrl")
     params, _ = A.init_agent(spec, jax.random.PRNGKey(0), _hp())
