@@ -236,27 +236,25 @@ def _check_range(name: str, value, lo, hi, what: str = ""):
         raise ValueError(f"{name}={value!r} is out of range: allowed [{lo}, {hi}]{what}")
 
 
+# string fields with a fixed set of values: (field, name in the error, allowed values)
+_CHOICE_FIELDS = (
+    ("generator", "generator", GENERATORS), ("latent_regulariser", "latent regulariser", LATENT_REGULARISERS),
+    ("td_regulariser", "TD regulariser", TD_REGULARISERS), ("mapper_bound", "mapper bound", MAPPER_BOUNDS),
+    ("matmul_dtype", "matmul dtype", MATMUL_DTYPES), ("eval_mode", "eval mode", EVAL_MODES),
+)
+
+
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Raise ValueError naming the bad field and what is allowed; return cfg."""
     if cfg.env not in tasks_lib.TASKS:
         raise ValueError(f"unknown env {cfg.env!r}; known envs: {sorted(tasks_lib.TASKS)}")
     if cfg.algo not in ALGOS:
         raise ValueError(f"unknown algo {cfg.algo!r}; known algos: {list(ALGOS)}")
-    if cfg.generator not in GENERATORS:
-        raise ValueError(f"unknown generator {cfg.generator!r}; allowed: {list(GENERATORS)}")
-    if cfg.latent_regulariser not in LATENT_REGULARISERS:
-        raise ValueError(f"unknown latent regulariser {cfg.latent_regulariser!r}; allowed: "
-                         f"{list(LATENT_REGULARISERS)}")
-    if cfg.td_regulariser not in TD_REGULARISERS:
-        raise ValueError(f"unknown TD regulariser {cfg.td_regulariser!r}; allowed: {list(TD_REGULARISERS)}")
-    if cfg.mapper_bound not in MAPPER_BOUNDS:
-        raise ValueError(f"unknown mapper bound {cfg.mapper_bound!r}; allowed: {list(MAPPER_BOUNDS)}")
+    for field, label, allowed in _CHOICE_FIELDS:
+        if getattr(cfg, field) not in allowed:
+            raise ValueError(f"unknown {label} {getattr(cfg, field)!r}; allowed: {list(allowed)}")
     if not isinstance(cfg.mapper_shared_tokens, bool):
         raise ValueError(f"mapper_shared_tokens={cfg.mapper_shared_tokens!r} must be True or False")
-    if cfg.matmul_dtype not in MATMUL_DTYPES:
-        raise ValueError(f"unknown matmul dtype {cfg.matmul_dtype!r}; allowed: {list(MATMUL_DTYPES)}")
-    if cfg.eval_mode not in EVAL_MODES:
-        raise ValueError(f"unknown eval mode {cfg.eval_mode!r}; allowed: {list(EVAL_MODES)}")
     if cfg.preset not in presets_lib.PRESET_NAMES:
         raise ValueError(f"unknown preset {cfg.preset!r}; allowed: {list(presets_lib.PRESET_NAMES)} or auto")
     ints = {

@@ -9,9 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import agent as A
-from dlsrl_jax import replay
+from dlsrl_jax import replay, sweep
 from test_loop_toyenv import tiny_policy
 
 B = 5
@@ -314,12 +315,13 @@ def test_td_regulariser_none_leaves_alpha_out_of_the_target(policy, regulariser)
     q_next = A.q_act_values(plain, params.q_act_target, batch["next_obs"], next_actions)
     np.testing.assert_allclose(np.asarray(y_plain),
                                np.asarray(batch["reward"] + 0.9 ** 4 * jnp.min(q_next, axis=0)), rtol=1e-5)
+
+
+def test_td_regulariser_is_validated_and_old_runs_keep_their_identity():
     # runs made before the switch (no td_regulariser in their saved identity) still resume
-    from dlsrl_jax import sweep
     assert "td_regulariser" not in sweep.config_identity(TrainConfig())
     assert sweep.config_identity(TrainConfig(td_regulariser="none"))["td_regulariser"] == "none"
     with pytest.raises(ValueError, match="TD regulariser"):
-        from configs import train as config_lib
         config_lib.resolve("lift_mjx", "cpu", td_regulariser="hard")
 
 
