@@ -84,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
       "random rollouts) before the actor, mapper and alpha start to move; >= 0; "
       + _preset_default("actor_delay_updates"))
     for name in ("lambda_inj", "init_alpha", "target_entropy", "noise_magnitude", "discount",
-                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift", "target_kl", "distill_actor_fraction"):
+                 "actor_lr", "critic_lr", "alpha_lr", "tau", "reward_shift", "target_kl", "distill_actor_fraction",
+                 "inj_ramp_updates"):
         (lo, hi), text = hp[name]
         if name == "discount":
             default = "default: per task"

@@ -46,6 +46,9 @@ FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
     "target_kl": ((0.0, 1e4), "target KL(pi^z || N(0, I)) in nats, with latent_regulariser=prior_kl"),
     "distill_actor_fraction": ((0.0, 1.0), "share of each distillation batch whose z^ comes from the "
                                "actor instead of N(0, I) (paper: 0)"),
+    "inj_ramp_updates": ((0.0, 1e8), "updates over which the injection scale rises linearly from 0 to "
+                         "lambda_inj, counted from the actor's first update (0: no ramp, Eq. 8 as "
+                         "written; DLSRL's public Can runs ramp)"),
 }
 
 # Settings of the baselines (--algo=jsrl, --algo=dppo; docs/training.md): name -> (type, allowed
@@ -138,6 +141,7 @@ class TrainConfig:
     reward_shift: float = -1.0
     distill_actor_fraction: float = 0.0
     target_kl: float = 5.0
+    inj_ramp_updates: float = 0.0
     # baselines (ALGO_SETTINGS): JSRL's curriculum (our choices; the paper gives none) and DPPO's
     # robomimic settings (REFERENCE.md s.5)
     jsrl_stages: int = 10

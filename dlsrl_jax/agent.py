@@ -79,6 +79,7 @@ class Hparams:
     reward_shift: jax.Array
     distill_actor_fraction: jax.Array
     target_kl: jax.Array
+    inj_ramp_updates: jax.Array
 
 
 assert set(f.name for f in dataclasses.fields(Hparams)) == set(FLOAT_HPARAMS)
@@ -362,6 +363,24 @@ def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
     chex.assert_shape(u, (None, spec.u_dim))
     f = _mapper_net(spec).apply(mapper_params, u)
     return jnp.tanh(f) if spec.mapper_bound == "tanh" else f
+
+
+def injection_scale(hp: Hparams, updates: jax.Array, actor_delay_updates: int) -> jax.Array:
+    """lambda_inj after `updates` updates, under the injection ramp (Eq. 8's scale).
+
+    With hp.inj_ramp_updates = R > 0 the scale rises linearly from 0 to lambda_inj
+    over the R updates that follow the actor's first (after the critic-only warm-up
+    of `actor_delay_updates`), as DLSRL's public Can runs schedule it; R = 0 is the
+    constant lambda_inj of Eq. 8.
+    """
+    ramp = jnp.maximum(hp.inj_ramp_updates, 1.0)
+    frac = jnp.clip((updates - actor_delay_updates) / ramp, 0.0, 1.0)
+    return hp.lambda_inj * jnp.where(hp.inj_ramp_updates > 0, frac, 1.0)
+
+
+def with_injection_scale(hp: Hparams, updates: jax.Array, actor_delay_updates: int) -> Hparams:
+    """hp whose lambda_inj is the ramped scale at `updates` (every use of lambda_inj reads it)."""
+    return hp.replace(lambda_inj=injection_scale(hp, updates, actor_delay_updates))
 
 
 def injection_delta(spec: AgentSpec, f_compact: jax.Array, lambda_inj) -> jax.Array:

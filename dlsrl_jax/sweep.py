@@ -94,7 +94,7 @@ def setting_label(run: AgentRun) -> str:
     return ", ".join(f"{n}={_fmt(v)}" for n, v in run.setting.items()) or "all seeds"
 
 
-IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft"}
+IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft", "inj_ramp_updates": 0.0}
 
 
 def config_identity(cfg: TrainConfig) -> dict:

@@ -67,6 +67,11 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
     n_envs = cfg.num_envs
     capacity = replay_lib.round_capacity(cfg.buffer_size, n_envs)
     warmup = cfg.initial_random_iterations
+    updates_fn = replay_updates(spec, policy, inject_mask, cfg.utd, cfg.actor_delay_updates)
+
+    def scaled(state, hp):
+        """hp at the current injection scale (the ramp of inj_ramp_updates; constant without)."""
+        return agent_lib.with_injection_scale(hp, state.updates, cfg.actor_delay_updates)
 
     def init(key, hp, gen_params):
         del gen_params
@@ -75,6 +80,7 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
 
     def act(state, hp, gen_params, obs, keys, warm):
         k_lat, k_prior = keys
+        hp = scaled(state, hp)
         prior = agent_lib.prior_latents(spec, n_envs, k_prior)
         lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k_lat)
         z = jnp.where(warm, prior.z, lat.z)
@@ -90,12 +96,12 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         return state.replace(buffer=replay_lib.add_rows(state.buffer, {**replay_row(transition), **aux}))
 
     def eval_act(state, hp, gen_params, obs, keys, base):
-        z, delta = eval_latents(spec, state.params, hp, base, obs, keys, cfg.eval_mode == "mean")
+        z, delta = eval_latents(spec, state.params, scaled(state, hp), base, obs, keys, cfg.eval_mode == "mean")
         return policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
 
     return Algorithm(
         name=cfg.algo, learns=spec.learns, makes_updates=spec.learns and cfg.utd > 0,
         metric_names=agent_lib.METRIC_NAMES, init=init, act=act, store=store,
         update_due=lambda iteration: iteration >= warmup,
-        update=replay_updates(spec, policy, inject_mask, cfg.utd, cfg.actor_delay_updates),
+        update=lambda state, hp, gen_params, key: updates_fn(state, scaled(state, hp), gen_params, key),
         eval_act=eval_act)
