@@ -11,12 +11,6 @@ for algo in jsrl dppo; do
 done
 wait
 for f in $OUT/train_*.log; do echo "== $f"; grep -v -i warp $f | tail -8; done
-python3 - <<PY
-import glob, json
-for f in sorted(glob.glob("$OUT/lift_*/**/metrics.jsonl", recursive=True)):
-    rows = [json.loads(l) for l in open(f)]
-    print(f.split("$OUT/")[1], [(r["env_steps"], round(r["success_rate"], 2),
-          round(r.get("selection_success_rate", -1), 2)) for r in rows])
-PY
+python3 benchmarks/gpu/summarise_runs.py $OUT
 tar -cf $OUT/lift_baselines.tar -C $OUT lift_jsrl lift_dppo && rm -rf $OUT/lift_jsrl $OUT/lift_dppo
 ls -la $OUT

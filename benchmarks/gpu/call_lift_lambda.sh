@@ -16,12 +16,6 @@ timeout $T python3 train.py --env=lift_mjx --preset=cpu --inj-ramp-updates=${RAM
   --no-checkpoints --no-progress --out=$OUT/lift_ramp > $OUT/train_ramp.log 2>&1 &
 wait
 for f in $OUT/train_*.log; do echo "== $f"; grep -v -i warp $f | tail -8; done
-python3 - <<PY
-import glob, json
-for f in sorted(glob.glob("$OUT/lift_*/**/metrics.jsonl", recursive=True)):
-    rows = [json.loads(l) for l in open(f)]
-    print(f.split("$OUT/")[1], [(r["env_steps"], round(r["success_rate"], 2),
-          round(r.get("selection_success_rate", -1), 2)) for r in rows])
-PY
+python3 benchmarks/gpu/summarise_runs.py $OUT
 tar -cf $OUT/lift_lambda.tar -C $OUT lift_dlsrl lift_dsrl lift_ramp && rm -rf $OUT/lift_dlsrl $OUT/lift_dsrl $OUT/lift_ramp
 ls -la $OUT
