@@ -15,7 +15,7 @@ Scales (what departs from the paper is listed in docs/RESULTS.md, "Protocol"):
          (the paper's 100) + 100 selection episodes.
   cpu    a few hours of the 2-core CPU per experiment: the cpu preset (4 envs,
          batch 32, UTD 2, 2 x 256 networks, the prior-KL regulariser, critic
-         warm-up, tau 0.05, lambda_inj 0.03, tanh-bounded f), 80,000 env steps
+         warm-up, tau 0.05, lambda_inj 0.005, tanh-bounded f), 80,000 env steps
          per run (8 % of Lift's, 4 % of Can's paper budget), 3 seeds,
          evaluations every 20k on 100 reporting + 50 selection episodes.
   smoke  a few hundred env steps, 1 seed, 4 + 4 episodes: the whole path on a

@@ -79,9 +79,12 @@ PRESETS: dict[str, dict] = {
         # (docs/training.md, runs A-Q). This is the best CPU setting found, not a tuned one.
         latent_regulariser="prior_kl",
         target_kl=1.2,
-        # DLSRL's public Can config (0.03); with the paper's 0.06 the mapper sat at its bound
-        # from 40k steps on and the run ended at the base policy (run Q vs R, docs/training.md).
-        lambda_inj=0.03,
+        # On the rebuilt Lift, DLSRL's public Can value 0.03 broke the base policy (fig4's dlsrl
+        # arm: 73.3 % -> 20.0 % at 40k, selection 22 / 2 / 44 %); 0.005 took it to 91.0 % at 40k
+        # (selection 98 / 94 / 84 %, 3 seeds), so the preset changed to 0.005 on those selection
+        # episodes (docs/RESULTS.md, "The main command"). The paper's 0.06 sat at its bound on the
+        # earlier hand (run Q vs R, docs/training.md).
+        lambda_inj=0.005,
         # f = tanh(A_omega(u)), |delta| <= lambda_inj: without the bound Adam grew mean |delta|
         # to 0.066 within 500 updates on Lift while Q_lat's f-gradient was still extrapolation,
         # and success fell (docs/training.md). The paper's f is unbounded (the gpu preset's).

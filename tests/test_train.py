@@ -42,7 +42,7 @@ def test_help_lists_every_option_with_its_default(capsys):
                  "--inject-blocks", "--generator", "--eval-every", "--eval-episodes", "--out", "--resume",
                  "--sweep", "--preset"):
         assert flag in text
-    assert "gpu: 0.06, cpu: 0.03" in text and "default: lift_mjx" in text and f"gpu: 50, cpu: {presets.PRESETS['cpu']['num_envs']}" in text
+    assert "gpu: 0.06, cpu: 0.005" in text and "default: lift_mjx" in text and f"gpu: 50, cpu: {presets.PRESETS['cpu']['num_envs']}" in text
 
 
 @pytest.mark.parametrize("argv, message", [
