@@ -97,8 +97,25 @@ def setting_label(run: AgentRun) -> str:
 IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft", "inj_ramp_updates": 0.0}
 
 
+# The u branch's settings: they define the computation only for an algorithm that injects.
+INJECTION_FIELDS = ("lambda_inj", "inj_ramp_updates", "u_dim", "mapper_width", "mapper_shared_tokens",
+                    "mapper_bound", "inject_blocks")
+INJECTING_ALGOS = ("dlsrl", "dlsrl_rep")
+
+
+def _relevant(identity: dict) -> dict:
+    """An identity without the u branch's settings where its algorithm has no u branch."""
+    if identity.get("algo") in INJECTING_ALGOS:
+        return identity
+    return {k: v for k, v in identity.items() if k not in INJECTION_FIELDS}
+
+
 def config_identity(cfg: TrainConfig) -> dict:
-    """The config fields that define the computation (not where/whether to resume)."""
+    """The config fields that define the computation (not where/whether to resume).
+
+    The u branch's settings are left out for the algorithms without one (base, dsrl, ...),
+    so that a change of, say, the preset's lambda_inj does not orphan their runs.
+    """
     d = cfg.to_json()
     for k in ("out", "resume", "checkpoints"):
         d.pop(k, None)
@@ -107,7 +124,16 @@ def config_identity(cfg: TrainConfig) -> dict:
     for k, default in IDENTITY_OMITTED_AT_DEFAULT.items():
         if d.get(k) == default:
             d.pop(k)
-    return d
+    return _relevant(d)
+
+
+def identity_matches(saved: dict | None, cfg: TrainConfig) -> bool:
+    """Whether a saved identity (config.json's) stands for `cfg`'s computation.
+
+    Identities saved before the u branch's settings were left out for the algorithms
+    without one still carry them; they are ignored on both sides.
+    """
+    return saved is not None and _relevant(saved) == config_identity(cfg)
 
 
 def _host_scalars(tree: dict, i: int) -> dict[str, float]:
@@ -252,7 +278,7 @@ def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib
     if resumed:
         identity = config_identity(cfg)
         saved = io_lib.read_json(out_dir / "config.json").get("identity", {})
-        if saved != identity:
+        if not identity_matches(saved, cfg):
             diff = sorted(k for k in identity if saved.get(k) != identity[k])
             raise ResumeMismatchError(f"--resume: the run in {out_dir} was made with other settings "
                                       f"(differs in {diff}); resume with the same flags")

@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from configs.train import parse_sweep
+from configs.train import TrainConfig, parse_sweep
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import sweep
@@ -91,3 +91,17 @@ def test_sweep_agents_follow_their_own_hyperparameters_and_seeds(lambda_sweep):
     # the two seeds of one setting are different agents
     strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]  # noqa: E731
     assert strip(by[(0.5, 0)]) != strip(by[(0.5, 1)])
+
+
+def test_identity_ignores_the_u_branch_only_where_there_is_none():
+    """A preset's lambda_inj change orphans no base or DSRL run, but does tell DLSRL runs apart."""
+    for algo in ("base", "dsrl", "jsrl"):
+        old, new = TrainConfig(algo=algo, lambda_inj=0.03), TrainConfig(algo=algo, lambda_inj=0.005)
+        assert "lambda_inj" not in sweep.config_identity(new)
+        saved_before = {**sweep.config_identity(old), "lambda_inj": 0.03}  # as saved before the change
+        assert sweep.identity_matches(saved_before, new)
+        assert not sweep.identity_matches({**saved_before, "utd": 99}, new)
+    old, new = TrainConfig(algo="dlsrl", lambda_inj=0.03), TrainConfig(algo="dlsrl", lambda_inj=0.005)
+    assert sweep.identity_matches(sweep.config_identity(new), new)
+    assert not sweep.identity_matches(sweep.config_identity(old), new)
+    assert not sweep.identity_matches(None, new)

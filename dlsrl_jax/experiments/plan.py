@@ -113,7 +113,7 @@ def run_status(run: PlannedRun) -> str:
     """
     if (run.directory / DONE_FILE).exists():
         saved = io_lib.read_json(run.directory / "config.json").get("identity")
-        if saved != sweep.config_identity(run.config):
+        if not sweep.identity_matches(saved, run.config):
             raise ExperimentMismatchError(
                 f"{run.directory} holds a finished run made with other settings than this command's "
                 f"({run.label}); use another --out, or delete that folder to redo it")
