@@ -82,7 +82,8 @@ PRESETS: dict[str, dict] = {
         # On the rebuilt Lift, DLSRL's public Can value 0.03 broke the base policy (fig4's dlsrl
         # arm: 73.3 % -> 20.0 % at 40k, selection 22 / 2 / 44 %); 0.005 took it to 91.0 % at 40k
         # (selection 98 / 94 / 84 %, 3 seeds), so the preset changed to 0.005 on those selection
-        # episodes (docs/RESULTS.md, "The main command"). The paper's 0.06 sat at its bound on the
+        # episodes (docs/RESULTS.md, "The main command"); it then ended at 96.0 % at 80k (97 / 93 /
+        # 98 per seed, base 73.3 %). The paper's 0.06 sat at its bound on the
         # earlier hand (run Q vs R, docs/training.md).
         lambda_inj=0.005,
         # f = tanh(A_omega(u)), |delta| <= lambda_inj: without the bound Adam grew mean |delta|
