@@ -1,7 +1,8 @@
 """A train.py run over several seeds against its own base policy, on the reporting episodes.
 
 Each seed's first metrics row is the frozen base policy on that seed's reporting episodes, so
-the gain at every later evaluation is paired by seed and episode. Prints, per evaluation,
+the gain at every later evaluation is measured on the same episodes (the bootstrap pairs them by
+episode and draws the seeds of the two sides independently, as stats.difference does). Prints, per evaluation,
 each seed's success, the mean with a 95 % bootstrap interval over seeds and episodes, the
 same for the selection episodes, and the gain over the base policy with its interval
 (dlsrl_jax/stats.py); `--json` writes the same numbers. Used for issue 9 item 8:
@@ -20,22 +21,22 @@ import numpy as np
 
 sys.path.insert(0, ".")  # run from the repository root
 
+from dlsrl_jax import io as io_lib  # noqa: E402
+from dlsrl_jax import stats  # noqa: E402
+
 
 def load_seeds(run_dir: pathlib.Path) -> dict[int, list[dict]]:
     """{seed: metrics rows} of the seed=<k> folders of a run (a run of one seed has none)."""
     folders = sorted(run_dir.glob("seed=*")) or [run_dir]
     out = {}
     for f in folders:
-        rows = [json.loads(line) for line in (f / "metrics.jsonl").read_text().splitlines() if line.strip()]
         seed = int(f.name.split("=")[1]) if f.name.startswith("seed=") else 0
-        out[seed] = rows
+        out[seed] = io_lib.read_metrics(f / "metrics.jsonl")
     n = min(len(r) for r in out.values())
     return {s: r[:n] for s, r in out.items()}
 
 
 def summarise(rows_by_seed: dict[int, list[dict]]) -> list[dict]:
-    from dlsrl_jax import stats
-
     seeds = sorted(rows_by_seed)
     table = []
     for p in range(len(rows_by_seed[seeds[0]])):

@@ -25,6 +25,8 @@ from configs import tasks as tasks_lib
 from dlsrl_jax.precision import MATMUL_DTYPES
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
+# The algorithms with a u branch (representation latent, mapper, injection; Eqs. 5 and 8).
+INJECTING_ALGOS = ("dlsrl", "dlsrl_rep")
 GENERATORS = ("diffusion", "flow")
 EVAL_MODES = ("sample", "mean")
 LATENT_REGULARISERS = ("entropy", "prior_kl")

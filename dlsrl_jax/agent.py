@@ -51,7 +51,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from configs.train import FLOAT_HPARAMS, TrainConfig
+from configs.train import FLOAT_HPARAMS, INJECTING_ALGOS, TrainConfig
 from dlsrl_jax import precision
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -136,7 +136,7 @@ class AgentSpec:
 
     @property
     def learns_u(self) -> bool:
-        return self.algo in ("dlsrl", "dlsrl_rep")
+        return self.algo in INJECTING_ALGOS
 
     @property
     def has_action_critic(self) -> bool:

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from configs.train import TrainConfig
+from configs.train import INJECTING_ALGOS, TrainConfig
 from dlsrl_jax import distributed
 from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import episodes as episodes_lib
@@ -100,7 +100,6 @@ IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "sof
 # The u branch's settings: they define the computation only for an algorithm that injects.
 INJECTION_FIELDS = ("lambda_inj", "inj_ramp_updates", "u_dim", "mapper_width", "mapper_shared_tokens",
                     "mapper_bound", "inject_blocks")
-INJECTING_ALGOS = ("dlsrl", "dlsrl_rep")
 
 
 def _relevant(identity: dict) -> dict:

@@ -2,8 +2,9 @@
 # configuration (`python train.py --env=lift_mjx`, the cpu preset: 4 envs, batch 32, 80k env
 # steps, evaluations every 20k on 100 reporting + 50 selection episodes of eval seed 0) as one
 # program of a lambda_inj grid x 3 seeds, beside DSRL at the same preset x 3 seeds and the
-# preset's lambda_inj reached by a linear ramp over RAMP updates x 3 seeds (processes sharing the card). The choice of lambda_inj reads the selection episodes only
-# (summary.json's selection_success_mean); the reporting episodes are the result.
+# preset's lambda_inj reached by a linear ramp over RAMP updates x 3 seeds (processes sharing the
+# card). The choice of lambda_inj reads the selection episodes only (summary.json's
+# selection_success_mean); the reporting episodes are the result.
 # Returns lift_lambda.tar (per-agent metrics.jsonl, config.json, summary.json, plots).
 source benchmarks/gpu/setup.sh || exit 1
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.3

@@ -6,15 +6,18 @@ say before the tar comes back: `python3 benchmarks/gpu/summarise_runs.py $OUT`.
 
 from __future__ import annotations
 
-import json
 import pathlib
 import sys
+
+sys.path.insert(0, ".")  # run from the repository root
+
+from dlsrl_jax import io as io_lib  # noqa: E402
 
 
 def main(root: str) -> None:
     base = pathlib.Path(root)
     for path in sorted(base.glob("lift_*/**/metrics.jsonl")):
-        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        rows = io_lib.read_metrics(path)
         print(path.relative_to(base), [(r["env_steps"], round(r["success_rate"], 2),
                                         round(r.get("selection_success_rate", -1), 2)) for r in rows])
 
