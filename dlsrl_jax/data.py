@@ -51,12 +51,18 @@ def _episode_fn(env, policy):
   return episode
 
 
+# Collection is run-time bound (whole episodes of contact-rich physics), so its program is
+# always compiled at XLA's full backend optimisation, whatever XLA_FLAGS says (the test suite
+# compiles everything else at level 0, where compilation, not running, dominates).
+FULL_OPTIMISATION = {"xla_backend_optimization_level": 3}
+
+
 @functools.lru_cache(maxsize=None)
 def _runner(env_name: str, quality: str):
   """(env, jitted vmapped episode function), compiled once per process and batch size."""
   env = envs.make(env_name)
   policy = envs.expert(env_name, quality)
-  return env, jax.jit(jax.vmap(_episode_fn(env, policy)))
+  return env, jax.jit(jax.vmap(_episode_fn(env, policy)), compiler_options=FULL_OPTIMISATION)
 
 
 def collect(env_name: str, episodes: int, quality: str = "clean", seed: int = 0,

@@ -3,7 +3,9 @@
 Reference figures are robosuite 1.5.2's own measured closed-loop response
 (`docs/data/robosuite_response_*.json`, printed by
 ../shared/tools/robosuite_response.py). One jitted rollout per task is
-shared by the tests of that task (module-scoped fixtures).
+shared by the tests of that task (module-scoped fixtures), always of
+ROLLOUT_STEPS control steps so that it compiles once per task: the commands
+are padded and the trace cut back to their length (a rollout is causal).
 """
 
 import json
@@ -22,6 +24,7 @@ from envs import scene
 
 DATA = os.path.join(os.path.dirname(__file__), "..", "docs", "data")
 TOLERANCE = 0.2  # the issue's "within about 20 %"
+ROLLOUT_STEPS = 25  # the longest command sequence below
 
 
 def _reference(task):
@@ -54,7 +57,15 @@ def roller():
         _, trace = jax.lax.scan(body, state, actions)
         return trace
 
-      out[name] = (env, jax.jit(env.reset)(jax.random.PRNGKey(0)), jax.jit(rollout))
+      def padded(state, actions):
+        actions = np.asarray(actions, np.float32)
+        assert len(actions) <= ROLLOUT_STEPS, len(actions)
+        pad = np.zeros((ROLLOUT_STEPS - len(actions), 7), np.float32)
+        trace = compiled(state, jnp.asarray(np.concatenate([actions, pad])))
+        return jax.tree.map(lambda x: x[: len(actions)], trace)
+
+      compiled = jax.jit(rollout)
+      out[name] = (env, jax.jit(env.reset)(jax.random.PRNGKey(0)), padded)
     return out[name]
 
   return make
