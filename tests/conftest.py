@@ -4,6 +4,8 @@
   few steps, so compile time matters and run time does not (about -25 % on tests/test_hand.py
   on the 2-core machine). Production runs (train.py, benchmarks) keep XLA's default level.
   Set DLSRL_TEST_XLA_OPT=default to test at the default level.
+  Demonstration collection, which is bound by run time, pins full optimisation itself
+  (dlsrl_jax.data.FULL_OPTIMISATION).
 - A persistent compilation cache, fresh for each test session (a temporary folder) unless
   DLSRL_TEST_CACHE names one to keep: identical programs compiled by different test modules
   through different jitted wrappers are compiled once.

@@ -57,6 +57,8 @@ def roller():
         _, trace = jax.lax.scan(body, state, actions)
         return trace
 
+      compiled = jax.jit(rollout)
+
       def padded(state, actions):
         actions = np.asarray(actions, np.float32)
         assert len(actions) <= ROLLOUT_STEPS, len(actions)
@@ -64,7 +66,6 @@ def roller():
         trace = compiled(state, jnp.asarray(np.concatenate([actions, pad])))
         return jax.tree.map(lambda x: x[: len(actions)], trace)
 
-      compiled = jax.jit(rollout)
       out[name] = (env, jax.jit(env.reset)(jax.random.PRNGKey(0)), padded)
     return out[name]
 
