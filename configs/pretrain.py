@@ -78,7 +78,10 @@ RECIPES: dict[str, PretrainRecipe] = {
     # 231.3 and 262.5 / 300), about 2 min of training + probes each on the GPU. On a 2-core CPU
     # this budget takes hours (~250 ms per step at batch 256, minutes per 200-episode probe).
     # History: the earlier CPU budget (batch 64, <= 6k steps, warm-up 200, 50-episode probes)
-    # gave 7.5 % / 13.0 %, below the band.
+    # gave 7.5 % / 13.0 %, below the band. On the rebuilt envs: can_mjx_diffusion (H100) kept
+    # at 1k steps, 20.0 %; can_mjx_flow (2-core CPU, 2026-12-15, --probe-every=200
+    # --probe-first=0 --steps-per-call=50) probed 0, 2, 10.5, 34 % at 200-800 steps and was
+    # kept at 800, 35.0 % (docs/generator.md).
     "can_mjx": PretrainRecipe(episodes=200, quality="mh", successful_only=True, steps=20_000,
                               batch_size=256, warmup_steps=500, num_train_steps=20,
                               probe_first=250, probe_every=2_000, eval_episodes=200,
