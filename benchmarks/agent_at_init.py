@@ -71,10 +71,11 @@ def evaluate_at_init(cfg: config_lib.TrainConfig, env, policy, run_dir: pathlib.
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    saved = json.loads((args.run_dir / "config.json").read_text())
-    cfg = config_lib.TrainConfig.from_json(saved.get("config", saved))  # a run folder nests it
     import envs
+    from dlsrl_jax import io as io_lib
     from dlsrl_jax import sweep
+
+    cfg = config_lib.TrainConfig.from_json(io_lib.read_json(args.run_dir / "config.json")["config"])
 
     env, policy = envs.make(cfg.env), sweep.load_base_policy(cfg)
     result = dict(run_dir=str(args.run_dir), algo=cfg.algo, env=cfg.env, eval_seed=cfg.eval_seed,
