@@ -48,16 +48,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def evaluate_at_init(cfg: config_lib.TrainConfig, env, policy, run_dir: pathlib.Path) -> dict:
     """Per agent (training seed), success on its reporting / selection episodes with no update."""
-    from dlsrl_jax import agent as agent_lib
-    from dlsrl_jax import episodes as episodes_lib
     from dlsrl_jax import loop as loop_lib
     from dlsrl_jax import sweep
 
-    agents = sweep.enumerate_agents(cfg, run_dir)
-    hp = agent_lib.stack_hparams([a.hparams for a in agents])
-    programs = loop_lib.cached_programs(cfg, env, policy)
-    episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,
-                                           cfg.selection_episodes)
+    agents, hp, programs, episodes = sweep.run_setup(cfg, env, policy, run_dir)
     states = programs.init(loop_lib.agent_keys([a.seed for a in agents]), hp)
     ev = programs.evaluate(states, hp, policy.params, episodes)
     out = {}

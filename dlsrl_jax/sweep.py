@@ -148,6 +148,21 @@ class RunResult:
     env_steps_per_second: float  # all agents together, training intervals incl. evaluation
 
 
+def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path):
+    """A run's agents, their stacked hparams, its compiled programs and each agent's episodes.
+
+    Shared by training and by anything that re-scores a run's agents (benchmarks/agent_at_init.py),
+    so both see the same agents and the same reporting / selection episodes.
+    """
+    agents = enumerate_agents(cfg, out_dir)
+    hp = agent_lib.stack_hparams([a.hparams for a in agents])
+    programs = loop_lib.cached_programs(cfg, env, policy)
+    # each agent is scored on its training seed's episodes (paired with other methods' same seed)
+    episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,
+                                           cfg.selection_episodes)
+    return agents, hp, programs, episodes
+
+
 def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, progress: bool = True,
                  stop_after_intervals: int | None = None,
                  placement: distributed.Placement | None = None,
@@ -166,12 +181,7 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     start and after every interval (an experiment's progress bar).
     """
     out_dir = pathlib.Path(out_dir)
-    agents = enumerate_agents(cfg, out_dir)
-    hp = agent_lib.stack_hparams([a.hparams for a in agents])
-    programs = loop_lib.cached_programs(cfg, env, policy)
-    # each agent is scored on its training seed's episodes (paired with other methods' same seed)
-    episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,
-                                           cfg.selection_episodes)
+    agents, hp, programs, episodes = run_setup(cfg, env, policy, out_dir)
     n_intervals = 0 if cfg.algo == "base" else cfg.num_intervals(policy.horizon)
     steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
     latest = out_dir / "checkpoints" / "latest"
