@@ -213,13 +213,7 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         train_seconds += dt
         train_steps += steps_per_interval * len(agents)
         wall = time_offset + time.time() - start
-        for i, a in enumerate(agents):
-            row = dict(env_steps=int(env_steps[i]), iteration=int(iteration[i]), updates=int(updates[i]),
-                       wall_time=wall, policy="agent", algo=cfg.algo,
-                       **evaluation_fields(ev, i, cfg.eval_episodes), **_host_scalars(m, i))
-            _append_row(cfg, a, rows, row)
-            if cfg.checkpoints:
-                _save_if_best(a, row, loop_lib.slice_agent(states.params, i), best)
+        _record_interval(cfg, agents, rows, best, states.params, ev, m, (env_steps, iteration, updates), wall)
         if cfg.checkpoints:
             io_lib.save_replacing(latest, states, {
                 "intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best,
@@ -238,6 +232,19 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         "evaluate": programs.evaluate._cache_size()},
         wall_time=time.time() - start,
         env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"))
+
+
+def _record_interval(cfg: TrainConfig, agents: list[AgentRun], rows: dict[str, list[dict]], best: dict,
+                     params, ev, m, counters, wall: float) -> None:
+    """One metrics row per agent after an interval (and its best checkpoint, if it improved)."""
+    env_steps, iteration, updates = counters
+    for i, a in enumerate(agents):
+        row = dict(env_steps=int(env_steps[i]), iteration=int(iteration[i]), updates=int(updates[i]),
+                   wall_time=wall, policy="agent", algo=cfg.algo,
+                   **evaluation_fields(ev, i, cfg.eval_episodes), **_host_scalars(m, i))
+        _append_row(cfg, a, rows, row)
+        if cfg.checkpoints:
+            _save_if_best(a, row, loop_lib.slice_agent(params, i), best)
 
 
 def _initial_state(programs, agents: list[AgentRun], hp, latest: pathlib.Path, resumed: bool):
