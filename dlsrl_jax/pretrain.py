@@ -359,6 +359,54 @@ def band_distance(success: float, band: tuple[float, float]) -> tuple[float, flo
 # ----------------------------------------------------------------------------
 
 
+def _training_pairs(env_name: str, recipe: PretrainRecipe, data_path: pathlib.Path, horizon: int):
+    """The recipe's demonstrations and their (observation, action chunk) pairs.
+
+    Episodes with a NaN/inf are dropped with a warning (a physics blow-up in the data), and with
+    `successful_only` the failed ones too. Returns (demos, finite mask, obs, chunks).
+    """
+    demos = load_demonstrations(env_name, recipe, data_path)
+    finite = finite_episodes(demos)
+    if not finite.all():
+        print(f"warning: {env_name} demonstrations {data_path}: dropping {int((~finite).sum())} "
+              f"episode(s) with NaN/inf (indices {np.flatnonzero(~finite)[:10].tolist()}): a "
+              "physics blow-up in the data; report it to the envs owner.", flush=True)
+    keep = finite & np.asarray(demos["episode_success"], bool) if recipe.successful_only else finite
+    obs, chunks = build_chunks(demos["observations"], demos["actions"], demos["episode_ends"],
+                               horizon, keep)
+    return demos, finite, obs, chunks
+
+
+def _provenance(env_name: str, kind: str, recipe: PretrainRecipe, data_path: pathlib.Path, demos,
+                finite: np.ndarray, training_pairs: int, command: str, max_train_seconds: float) -> dict:
+    """What a shipped policy's metadata says about how it was made (recipe, data, versions)."""
+    data_meta = demos.get("metadata", "{}")
+    data_meta = json.loads(str(data_meta)) if isinstance(data_meta, (str, np.ndarray)) else data_meta
+    return {
+        "env": env_name, "generator": kind, "recipe": recipe.to_dict(),
+        "data": {"path": str(data_path), "sha256": file_sha256(data_path),
+                 "episodes": int(len(demos["episode_ends"])),
+                 "successful_episodes": int(np.sum(demos["episode_success"])),
+                 "dropped_nonfinite_episodes": np.flatnonzero(~finite).tolist(),
+                 "training_pairs": int(training_pairs), "metadata": data_meta},
+        "versions": {"jax": jax.__version__, "backend": jax.default_backend()},
+        "command": command,
+        "max_train_seconds": max_train_seconds,
+    }
+
+
+def _final_metadata(provenance: dict, chosen_steps: int, probes: list[dict], train_seconds: float,
+                    losses: np.ndarray, evaluation: dict) -> dict:
+    """The complete checkpoint's metadata: provenance, probes, training summary, evaluation."""
+    window = max(1, min(500, len(losses) // 10))
+    return dict(provenance, complete=True, steps_done=int(chosen_steps), probes=probes,
+                train={"seconds": round(train_seconds, 1), "steps_trained": int(len(losses)),
+                       "steps_of_kept_policy": int(chosen_steps),
+                       "loss_first": float(losses[:window].mean()),
+                       "loss_last": float(losses[-window:].mean())},
+                eval=evaluation)
+
+
 def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: pathlib.Path,
                  data_path: pathlib.Path, eval_batch: int = 200, save_every: int = 5000,
                  steps_per_call: int = 100, arch: dict | None = None,
@@ -371,34 +419,14 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
     band is kept and evaluated, so a time-limited run (a GPU lease) still ends
     with a complete, evaluated checkpoint. 0: no limit.
     """
-    demos = load_demonstrations(env_name, recipe, data_path)
-    finite = finite_episodes(demos)
-    if not finite.all():
-        print(f"warning: {env_name} demonstrations {data_path}: dropping {int((~finite).sum())} "
-              f"episode(s) with NaN/inf (indices {np.flatnonzero(~finite)[:10].tolist()}): a "
-              "physics blow-up in the data; report it to the envs owner.", flush=True)
-    keep = finite & np.asarray(demos["episode_success"], bool) if recipe.successful_only else finite
     arch = dict(arch or {})
-    horizon = arch.get("horizon", 4)
-    obs, chunks = build_chunks(demos["observations"], demos["actions"], demos["episode_ends"],
-                               horizon, keep)
+    demos, finite, obs, chunks = _training_pairs(env_name, recipe, data_path, arch.get("horizon", 4))
     key_init, key_train = jax.random.split(jax.random.PRNGKey(recipe.seed))
     policy = init_policy(key_init, obs.shape[1], chunks.shape[-1], kind,
                          num_train_steps=recipe.num_train_steps, **arch)
     out_dir = policy_dir(env_name, kind, out_root)
-    data_meta = demos.get("metadata", "{}")
-    data_meta = json.loads(str(data_meta)) if isinstance(data_meta, (str, np.ndarray)) else data_meta
-    provenance = {
-        "env": env_name, "generator": kind, "recipe": recipe.to_dict(),
-        "data": {"path": str(data_path), "sha256": file_sha256(data_path),
-                 "episodes": int(len(demos["episode_ends"])),
-                 "successful_episodes": int(np.sum(demos["episode_success"])),
-                 "dropped_nonfinite_episodes": np.flatnonzero(~finite).tolist(),
-                 "training_pairs": int(len(obs)), "metadata": data_meta},
-        "versions": {"jax": jax.__version__, "backend": jax.default_backend()},
-        "command": command,
-        "max_train_seconds": max_train_seconds,
-    }
+    provenance = _provenance(env_name, kind, recipe, data_path, demos, finite, len(obs), command,
+                             max_train_seconds)
 
     def save_partial(p: FrozenPolicy, steps_done: int):
         meta = dict(provenance, complete=False, steps_done=int(steps_done))
@@ -440,14 +468,7 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
         best, frozen = min(candidates, key=lambda c: band_distance(c[0]["success_rate"], band))
         chosen_steps = best["steps"]
     evaluation = evaluate(frozen.params, recipe.eval_seed)
-    window = max(1, min(500, len(losses) // 10))
-    meta = dict(provenance, complete=True, steps_done=int(chosen_steps),
-                probes=probes,
-                train={"seconds": round(train_seconds, 1), "steps_trained": int(steps_trained),
-                       "steps_of_kept_policy": int(chosen_steps),
-                       "loss_first": float(losses[:window].mean()),
-                       "loss_last": float(losses[-window:].mean())},
-                eval=evaluation)
+    meta = _final_metadata(provenance, chosen_steps, probes, train_seconds, losses, evaluation)
     save_policy(dataclasses.replace(frozen, metadata=meta), out_dir)
     print(f"[{env_name} {kind}] kept the policy after {chosen_steps} steps: success "
           f"{evaluation['success_rate']:.3f} over "
