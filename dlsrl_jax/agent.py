@@ -637,21 +637,15 @@ METRIC_NAMES = ("critic_loss", "distill_loss", "actor_loss", "alpha", "td_target
                 "latent_kl", "delta_abs")
 
 
-def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
-                hp: Hparams, gen_params, batch: dict, key,
-                actor_active=True) -> tuple[AgentParams, AgentOptStates, dict]:
-    """Critic TD step, distillation step (not dsrl_sac), actor + mapper step, alpha step, targets.
+def critic_steps(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
+                 hp: Hparams, gen_params, batch: dict, k_td, k_distill):
+    """Steps 1-2 of an update: TD for the critic on stored chunks, then distillation into Q_lat.
 
-    actor_active (a traced bool): False keeps the actor, mapper and alpha as they
-    are (a critic warm-up: the first `actor_delay_updates` updates train the critics
-    only, so the actor does not follow the gradients of a critic that has not yet
-    seen a success propagate).
-
-    Returns the new params and optimiser states, and scalar metrics.
+    With an action critic (DLSRL), Q_act is trained by TD on (o, a) and Q_lat is distilled from
+    the updated Q_act (Eq. 9); without one (dsrl_sac), Q_lat(o, z) is trained by TD directly.
+    Returns the new params and optimiser states and (critic loss, distillation loss, TD target).
     """
-    k_td, k_distill, k_actor = jax.random.split(key, 3)
     obs = batch["obs"]
-
     # 1. TD for the critic acting on stored chunks (Q_act; Q_lat(o, z) for dsrl_sac).
     lat_next = actor_latents(spec, params.actor, hp, batch["next_obs"], k_td)
     if spec.has_action_critic:
@@ -676,6 +670,26 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
         d_loss = jnp.zeros(())
     params = params.replace(q_lat=q_lat)
     opt = opt.replace(q_lat=q_lat_opt)
+    return params, opt, (c_loss, d_loss, target)
+
+
+def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
+                hp: Hparams, gen_params, batch: dict, key,
+                actor_active=True) -> tuple[AgentParams, AgentOptStates, dict]:
+    """Critic TD step, distillation step (not dsrl_sac), actor + mapper step, alpha step, targets.
+
+    actor_active (a traced bool): False keeps the actor, mapper and alpha as they
+    are (a critic warm-up: the first `actor_delay_updates` updates train the critics
+    only, so the actor does not follow the gradients of a critic that has not yet
+    seen a success propagate).
+
+    Returns the new params and optimiser states, and scalar metrics.
+    """
+    k_td, k_distill, k_actor = jax.random.split(key, 3)
+    obs = batch["obs"]
+
+    params, opt, (c_loss, d_loss, target) = critic_steps(spec, policy, inject_mask, params, opt, hp,
+                                                         gen_params, batch, k_td, k_distill)
 
     # 3. Actor + mapper (Eq. 10), resampled latents.
     (a_loss, (reg, logp)), a_grads = jax.value_and_grad(
