@@ -181,32 +181,13 @@ class Programs:
     evaluate_base: Any  # same, frozen policy: z ~ N(0, I), no injection
 
 
-def build_programs(cfg: TrainConfig, env, policy) -> Programs:
-    """Compile-ready functions for `cfg` on `env` with the frozen `policy`."""
-    if env.observation_size != policy.obs_dim:
-        raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim "
-                         f"{policy.obs_dim}")
-    if env.action_size != policy.action_dim:
-        raise ValueError(f"env action_size {env.action_size} != generator action_dim {policy.action_dim}")
-    if policy.matmul_dtype != cfg.matmul_dtype:  # the same params, another static compute precision
-        policy = policy.with_matmul_dtype(cfg.matmul_dtype)
-    algo = algos.make(cfg, env, policy)
+def _interval_program(cfg: TrainConfig, env, policy, algo):
+    """The training interval of `algo`: `iters` iterations of collection (every agent) and
+    updates when due, under one lax.scan; returns the states and per-agent interval metrics."""
     n_envs = cfg.num_envs
     horizon = policy.horizon
     iters = cfg.iterations_per_interval(horizon)
     warmup = cfg.initial_random_iterations
-
-    # ---- init -------------------------------------------------------------
-    def init_one(key, hp: Hparams, gen_params) -> TrainState:
-        # The third key once seeded the evaluation; evaluation episodes now come from the
-        # eval seed alone (dlsrl_jax/episodes.py). Splitting in 4 keeps the training streams.
-        k_agent, k_env, _, k_run = jax.random.split(key, 4)
-        params, opt, buffer, algo_state = algo.init(k_agent, hp, gen_params)
-        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n_envs))
-        i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
-        return TrainState(params=params, opt=opt, buffer=buffer, env_state=env_state, key=k_run,
-                          iteration=i32(0), env_steps=i32(0), updates=i32(0),
-                          nonfinite_iteration=i32(-1), algo_state=algo_state)
 
     # ---- collection: act, execute the chunk, store, reset; one agent --------
     def collect_one(state: TrainState, hp: Hparams, gen_params, warm):
@@ -272,6 +253,12 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         metrics.update(jax.vmap(algo.report)(states))
         return states, metrics
 
+    return train_interval
+
+
+def _evaluation_programs(env, algo, horizon: int):
+    """evaluate (the agents' own policies) and evaluate_base (the frozen one): one compiled
+    program, the `base` flag traced."""
     # ---- evaluation ---------------------------------------------------------
     def evaluate_one(state: TrainState, hp: Hparams, gen_params, base, episodes):
         """Per-episode success and length of one agent on `episodes` (rollout_episodes).
@@ -291,11 +278,6 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base, episodes))(states, hp)
 
     evaluate_jit = jax.jit(evaluate_any)
-    init_jit = jax.jit(jax.vmap(init_one, in_axes=(0, 0, None)))
-
-    def init(keys, hp, gen_params=None):
-        """Fresh states; gen_params defaults to the policy's (DPPO copies them into its state)."""
-        return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
 
     def evaluate(states, hp, gen_params, episodes: episodes_lib.EvalEpisodes):
         """The agents' own policies (the frozen one for algo=base) on `episodes`."""
@@ -308,6 +290,44 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
     evaluate._cache_size = evaluate_jit._cache_size  # the compile counter the tests read
     evaluate_base._cache_size = evaluate_jit._cache_size
 
+    return evaluate, evaluate_base
+
+
+def build_programs(cfg: TrainConfig, env, policy) -> Programs:
+    """Compile-ready functions for `cfg` on `env` with the frozen `policy`."""
+    if env.observation_size != policy.obs_dim:
+        raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim "
+                         f"{policy.obs_dim}")
+    if env.action_size != policy.action_dim:
+        raise ValueError(f"env action_size {env.action_size} != generator action_dim {policy.action_dim}")
+    if policy.matmul_dtype != cfg.matmul_dtype:  # the same params, another static compute precision
+        policy = policy.with_matmul_dtype(cfg.matmul_dtype)
+    algo = algos.make(cfg, env, policy)
+    n_envs = cfg.num_envs
+    horizon = policy.horizon
+    iters = cfg.iterations_per_interval(horizon)
+    warmup = cfg.initial_random_iterations
+
+    # ---- init -------------------------------------------------------------
+    def init_one(key, hp: Hparams, gen_params) -> TrainState:
+        # The third key once seeded the evaluation; evaluation episodes now come from the
+        # eval seed alone (dlsrl_jax/episodes.py). Splitting in 4 keeps the training streams.
+        k_agent, k_env, _, k_run = jax.random.split(key, 4)
+        params, opt, buffer, algo_state = algo.init(k_agent, hp, gen_params)
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, n_envs))
+        i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
+        return TrainState(params=params, opt=opt, buffer=buffer, env_state=env_state, key=k_run,
+                          iteration=i32(0), env_steps=i32(0), updates=i32(0),
+                          nonfinite_iteration=i32(-1), algo_state=algo_state)
+
+    init_jit = jax.jit(jax.vmap(init_one, in_axes=(0, 0, None)))
+
+    def init(keys, hp, gen_params=None):
+        """Fresh states; gen_params defaults to the policy's (DPPO copies them into its state)."""
+        return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
+
+    evaluate, evaluate_base = _evaluation_programs(env, algo, horizon)
+    train_interval = _interval_program(cfg, env, policy, algo)
     return Programs(
         algorithm=algo, iterations_per_interval=iters, warmup_iterations=warmup,
         env_steps_per_iteration=n_envs * horizon, init=init,
