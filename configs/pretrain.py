@@ -86,11 +86,11 @@ RECIPES: dict[str, PretrainRecipe] = {
                               batch_size=256, warmup_steps=500, num_train_steps=20,
                               probe_first=250, probe_every=2_000, eval_episodes=200,
                               target_success=(0.15, 0.40)),
-    # Square: this recipe unchanged gave the shipped square_mjx policies (same H200 call): 300
-    # MH demos with failures kept (2 resp. 5 NaN episodes dropped; GPU physics differed
-    # between the two processes), T = 100. Flow entered the band at 6k steps (probe 11.5 %),
-    # 15.5 % on eval_seed (mean length 353.8 / 400); diffusion's first probe in the band was
-    # at 8k steps (10.0 %), but on eval_seed it got 8.0 % (374.5 / 400), below the band.
+    # Square: this recipe unchanged gave the shipped square_mjx policies on the rebuilt envs
+    # (one H100, 2026-12-15, two processes sharing it, --max-train-seconds=470): 300 MH demos
+    # with failures kept, no NaN episode, T = 100. Flow entered the band at the 6k-step probe
+    # (23 %), 23.5 % on eval_seed (mean length 351.4 / 400); diffusion was stopped by the time
+    # limit at 16k steps (probe 7 %), 5.5 % on eval_seed (388.4 / 400), below the band.
     "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100,
                                  target_success=(0.10, 0.35)),
 }
