@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import pathlib
 import sys
 import time
@@ -83,9 +82,8 @@ def main(argv=None) -> dict:
         print(f"{cfg.algo} {cfg.env} at init, eval mode {mode}: "
               + ", ".join(f"seed {s} {100 * v['success_rate']:.0f}%" for s, v in per_seed.items())
               + f" (mean {100 * np.mean(rates):.1f}%, {time.time() - t0:.0f} s)", flush=True)
-        if args.json:  # after every mode, so that a stopped run keeps what it measured
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(result, indent=1) + "\n")
+        if args.json:  # after every mode (atomically), so that a stopped run keeps what it measured
+            io_lib.write_json(args.json, result)
     return result
 
 
