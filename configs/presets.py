@@ -116,9 +116,11 @@ ALGO_PRESETS: dict[str, dict[str, dict]] = {
                     jsrl_window=10),
     },
     "dppo": {
-        "gpu": dict(num_envs=50, batch_size=7500, actor_lr=1e-5, critic_lr=1e-3, eval_mode="mean",
-                    initial_random_iterations=0, actor_delay_updates=2 * 10 * 2, hidden_width=256,
-                    hidden_layers=3),
+        # minibatch 7,500 in 5 chunks of 1,500 (dppo_microbatch: the same mean gradient; one pass
+        # would ask for about 39 GB)
+        "gpu": dict(num_envs=50, batch_size=7500, dppo_microbatch=1500, actor_lr=1e-5, critic_lr=1e-3,
+                    eval_mode="mean", initial_random_iterations=0, actor_delay_updates=2 * 10 * 2,
+                    hidden_width=256, hidden_layers=3),
         # 8 envs x 50 chunk steps = 400 transitions (1,600 env steps) per round, 4 minibatches
         # x 5 epochs; critic-only for the first 2 rounds, as DPPO's n_critic_warmup_itr.
         "cpu": dict(num_envs=8, dppo_rollout_steps=50, batch_size=100, dppo_epochs=5, actor_lr=3e-5,

@@ -70,6 +70,9 @@ ALGO_SETTINGS: dict[str, tuple[type, tuple[float, float], str]] = {
     "dppo_rollout_steps": (int, (1, 1_000_000), "DPPO: vectorised chunk steps per collection round "
                            "(DPPO's n_steps); the round's num_envs x this transitions are its data"),
     "dppo_epochs": (int, (1, 1000), "DPPO: epochs of minibatch (--batch-size) updates per round"),
+    "dppo_microbatch": (int, (0, 1 << 16), "DPPO: each minibatch's gradients are averaged over chunks "
+                        "of this many transitions (the same update, the memory of one chunk); 0 = the "
+                        "whole minibatch in one pass; must divide --batch-size"),
     "dppo_gae_lambda": (float, (0.0, 1.0), "DPPO: GAE lambda at the env-step (chunk) level"),
     "dppo_gamma_denoising": (float, (0.0, 1.0), "DPPO: discount of the denoising steps inside one env "
                              "step (the advantage of step k is scaled by this^(K'-1-k))"),
@@ -153,6 +156,7 @@ class TrainConfig:
     dppo_ft_steps: int = 10
     dppo_rollout_steps: int = 300
     dppo_epochs: int = 10
+    dppo_microbatch: int = 0
     dppo_gae_lambda: float = 0.95
     dppo_gamma_denoising: float = 0.99
     dppo_clip: float = 0.01
@@ -310,6 +314,9 @@ def validate_algo_settings(cfg: TrainConfig) -> None:
     if cfg.num_envs * cfg.dppo_rollout_steps < cfg.batch_size:
         raise ValueError(f"batch_size={cfg.batch_size} is more than one DPPO round holds (num_envs x "
                          f"dppo_rollout_steps = {cfg.num_envs * cfg.dppo_rollout_steps}); allowed: at most that")
+    if cfg.dppo_microbatch and cfg.batch_size % cfg.dppo_microbatch:
+        raise ValueError(f"dppo_microbatch={cfg.dppo_microbatch} must divide batch_size={cfg.batch_size} "
+                         "(equal chunks give the minibatch's mean gradient); allowed: 0 or a divisor")
     if cfg.dppo_clip_base > cfg.dppo_clip:
         raise ValueError(f"dppo_clip_base={cfg.dppo_clip_base} must be <= dppo_clip={cfg.dppo_clip} (the "
                          "earlier denoising steps get the smaller clip)")

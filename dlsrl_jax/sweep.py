@@ -94,7 +94,8 @@ def setting_label(run: AgentRun) -> str:
     return ", ".join(f"{n}={_fmt(v)}" for n, v in run.setting.items()) or "all seeds"
 
 
-IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft", "inj_ramp_updates": 0.0}
+IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft", "inj_ramp_updates": 0.0,
+                              "dppo_microbatch": 0}
 
 
 # The u branch's settings: they define the computation only for an algorithm that injects.

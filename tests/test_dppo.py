@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import jax
@@ -155,6 +156,31 @@ def test_at_the_first_update_the_ratio_is_one_and_clipping_is_inactive(first_rou
     assert float(aux["approx_kl"]) == pytest.approx(0.0, abs=1e-6) and float(aux["clip_fraction"]) == 0.0
     assert float(loss) == pytest.approx(float(aux["unclipped_loss"]), abs=1e-7)
     assert np.all(np.isfinite(np.asarray(data["advantage"]))) and float(jnp.std(data["advantage"])) > 0
+
+
+def test_a_minibatch_split_into_chunks_gets_the_same_update(first_round):
+    """dppo_microbatch: gradients averaged over equal chunks (advantages normalised over the whole
+    minibatch) equal the one-pass gradients, so the params after a minibatch step agree."""
+    cfg, _, hp, state, data, ppo, mdp, _ = first_round
+    value_net = dppo.value_net_for(cfg)
+    batch = jax.tree.map(lambda x: x[:ppo.minibatch], data)
+    batch = {**batch, "advantage": batch["advantage"] + jnp.arange(ppo.minibatch, dtype=jnp.float32)}
+    carry = (state.params, state.opt, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+
+    def step(spec):
+        return jax.jit(lambda c, b: dppo.minibatch_step(c, b, hp, mdp, spec, value_net, 1000))(carry, batch)
+
+    (whole, _, _, _), (m_whole, _) = step(ppo)
+    (split, _, _, _), (m_split, _) = step(dataclasses.replace(ppo, microbatch=ppo.minibatch // 2))
+    moved = [float(jnp.max(jnp.abs(a - b))) for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(state.params))]
+    assert max(moved) > 1e-4  # the step did move the params, so agreement below is not vacuous
+    for a, b in zip(jax.tree.leaves(whole), jax.tree.leaves(split)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    for k in m_whole:
+        np.testing.assert_allclose(float(m_whole[k]), float(m_split[k]), rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="dppo_microbatch=3 must divide batch_size=100.*0 or a divisor"):
+        config_lib.resolve("lift_mjx", "cpu", algo="dppo", dppo_microbatch=3)
+    assert config_lib.resolve("lift_mjx", "gpu", algo="dppo").dppo_microbatch == 1500
 
 
 def test_clip_grows_from_base_to_clip_and_advantages_are_discounted_over_denoising_steps():

@@ -98,6 +98,7 @@ class PPOSpec:
     clip_rate: float
     target_kl: float
     actor_delay_updates: int
+    microbatch: int = 0  # 0: a minibatch's gradients in one pass; else averaged over chunks of this many
 
 
 def clip_coefficients(ppo: PPOSpec, ft_steps: int) -> np.ndarray:
@@ -137,16 +138,25 @@ def gae(reward, discount, terminal, done, values, next_values, lam):
     return adv, adv + values
 
 
+def normalised_advantage(adv: jax.Array) -> jax.Array:
+    """A minibatch's advantages, zero mean and unit std (DPPO normalises per minibatch)."""
+    return (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
+
+
 def policy_loss(actor, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, batch: dict):
     """PPO's clipped surrogate over (transition, fine-tuned step) pairs; grads reach theta only.
 
     batch: obs_n (B, o), chain (B, K'+1, H, d_a), old_logp (B, K'), advantage (B,).
     Returns (loss, aux: ratio_mean, approx_kl, clip_fraction, unclipped_loss).
     """
+    return surrogate_loss(actor, mdp, ppo, {**batch, "advantage": normalised_advantage(batch["advantage"])})
+
+
+def surrogate_loss(actor, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, batch: dict):
+    """`policy_loss` with batch["advantage"] already normalised over its minibatch (so that a
+    minibatch split into chunks gets the same loss as the mean of its chunks' losses)."""
     new = reduce_logprobs(mdp_lib.chain_logprobs(actor, mdp, batch["obs_n"], batch["chain"]))
-    adv = batch["advantage"]
-    adv = (adv - jnp.mean(adv)) / (jnp.std(adv) + 1e-8)
-    adv = adv[:, None] * jnp.asarray(denoising_discounts(ppo, mdp.ft_steps), jnp.float32)[None]
+    adv = batch["advantage"][:, None] * jnp.asarray(denoising_discounts(ppo, mdp.ft_steps), jnp.float32)[None]
     log_ratio = new - batch["old_logp"]
     ratio = jnp.exp(log_ratio)
     clip = jnp.asarray(clip_coefficients(ppo, mdp.ft_steps), jnp.float32)[None]
@@ -171,7 +181,7 @@ def round_data(state, hp, gen_params, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, v
     next_values = value_net.apply(state.params.value, normalizer.normalize_obs(stats, rows["next_obs"]))
     old_logp = jax.lax.map(
         lambda r: reduce_logprobs(mdp_lib.chain_logprobs(state.params.actor, mdp, r[0][None], r[1][None]))[0],
-        (obs_n, rows["chain"]), batch_size=ppo.minibatch)
+        (obs_n, rows["chain"]), batch_size=ppo.microbatch or ppo.minibatch)
     by_time = lambda x: x.reshape((ppo.rollout_steps, n_envs) + x.shape[1:])  # noqa: E731
     adv, returns = gae(by_time(rows["reward"]), by_time(jnp.power(hp.discount, rows["discount_steps"])),
                        by_time(rows["terminal"]), by_time(rows["done"]), by_time(values),
@@ -184,6 +194,37 @@ def _select(flag, new, old):
     return jax.tree.map(lambda n, o: jnp.where(flag, n, o), new, old)
 
 
+def minibatch_gradients(params: DppoParams, batch: dict, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec,
+                        value_net):
+    """((g_actor, g_value), (policy loss, value loss, aux)) of one minibatch.
+
+    With ppo.microbatch set, the minibatch's advantages are normalised over the whole
+    minibatch, then gradients and metrics are averaged over equal chunks of
+    ppo.microbatch transitions: the same update (up to float summation order) with the
+    activation memory of one chunk (the gpu preset's 7,500 x 10 Transformer passes ask
+    for about 39 GB in one pass).
+    """
+    def grads(chunk):
+        (p_loss, aux), g_actor = jax.value_and_grad(surrogate_loss, has_aux=True)(params.actor, mdp, ppo,
+                                                                                   chunk)
+        v_loss, g_value = jax.value_and_grad(lambda v: value_loss(value_net, v, chunk))(params.value)
+        return (g_actor, g_value), (p_loss, v_loss, aux)
+
+    batch = {**batch, "advantage": normalised_advantage(batch["advantage"])}
+    if not ppo.microbatch or ppo.microbatch == ppo.minibatch:
+        return grads(batch)
+    chunks = jax.tree.map(lambda x: x.reshape((ppo.minibatch // ppo.microbatch, ppo.microbatch) + x.shape[1:]),
+                          batch)
+
+    def accumulate(total, chunk):
+        return jax.tree.map(jnp.add, total, grads(chunk)), None
+
+    first = jax.tree.map(lambda x: x[0], chunks)
+    rest = jax.tree.map(lambda x: x[1:], chunks)
+    total, _ = jax.lax.scan(accumulate, grads(first), rest)
+    return jax.tree.map(lambda x: x / (ppo.minibatch // ppo.microbatch), total)
+
+
 def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net,
                    updates_before):
     """One minibatch: an Adam step of theta (after the critic warm-up) and of the value.
@@ -192,9 +233,7 @@ def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSp
     target) keeps its params. Returns the new carry and (metrics, whether it applied).
     """
     params, opt, stopped, count = carry
-    (p_loss, aux), g_actor = jax.value_and_grad(policy_loss, has_aux=True)(params.actor, mdp, ppo,
-                                                                            batch)
-    v_loss, g_value = jax.value_and_grad(lambda v: value_loss(value_net, v, batch))(params.value)
+    (g_actor, g_value), (p_loss, v_loss, aux) = minibatch_gradients(params, batch, mdp, ppo, value_net)
     actor, actor_opt = agent_lib.adam_step(params.actor, g_actor, opt.actor, hp.actor_lr)
     value, value_opt = agent_lib.adam_step(params.value, g_value, opt.value, hp.critic_lr)
     live = ~stopped
@@ -240,7 +279,8 @@ def ppo_spec(cfg: TrainConfig) -> PPOSpec:
     return PPOSpec(rollout_steps=cfg.dppo_rollout_steps, epochs=cfg.dppo_epochs, minibatch=cfg.batch_size,
                    gae_lambda=cfg.dppo_gae_lambda, gamma_denoising=cfg.dppo_gamma_denoising,
                    clip=cfg.dppo_clip, clip_base=cfg.dppo_clip_base, clip_rate=cfg.dppo_clip_rate,
-                   target_kl=cfg.dppo_target_kl, actor_delay_updates=cfg.actor_delay_updates)
+                   target_kl=cfg.dppo_target_kl, actor_delay_updates=cfg.actor_delay_updates,
+                   microbatch=cfg.dppo_microbatch)
 
 
 def denoising_mdp(cfg: TrainConfig, policy) -> mdp_lib.DenoisingMDP:
