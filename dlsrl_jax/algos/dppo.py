@@ -211,18 +211,11 @@ def minibatch_gradients(params: DppoParams, batch: dict, mdp: mdp_lib.DenoisingM
         return (g_actor, g_value), (p_loss, v_loss, aux)
 
     batch = {**batch, "advantage": normalised_advantage(batch["advantage"])}
-    if not ppo.microbatch or ppo.microbatch == ppo.minibatch:
+    n_chunks = ppo.minibatch // ppo.microbatch if ppo.microbatch else 1
+    if n_chunks == 1:
         return grads(batch)
-    chunks = jax.tree.map(lambda x: x.reshape((ppo.minibatch // ppo.microbatch, ppo.microbatch) + x.shape[1:]),
-                          batch)
-
-    def accumulate(total, chunk):
-        return jax.tree.map(jnp.add, total, grads(chunk)), None
-
-    first = jax.tree.map(lambda x: x[0], chunks)
-    rest = jax.tree.map(lambda x: x[1:], chunks)
-    total, _ = jax.lax.scan(accumulate, grads(first), rest)
-    return jax.tree.map(lambda x: x / (ppo.minibatch // ppo.microbatch), total)
+    chunks = jax.tree.map(lambda x: x.reshape((n_chunks, ppo.microbatch) + x.shape[1:]), batch)
+    return jax.tree.map(lambda x: jnp.mean(x, axis=0), jax.lax.map(grads, chunks))
 
 
 def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net,
