@@ -49,6 +49,26 @@ def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
     assert all(r.config.eval_seed == 0 and r.config.checkpoints for r in fig7)
 
 
+def test_plans_keep_the_seed_groups_already_on_disk(tmp_path):
+    """A task run one seed per program is resumed and reported as such by a command with another grouping."""
+    one_per_program = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",),
+                                         methods=["dsrl"], seeds=3, eval_seed=0, agents_per_program=1)
+    assert [r.seeds for r in one_per_program] == [(0,), (1,), (2,)]
+    _fake_run(one_per_program[0], done=True)
+    _fake_run(one_per_program[2], done=False)
+    # seeds 0 and 2 keep their folders; seed 1, on no disk yet, is grouped by this command's 4 per program
+    later = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",),
+                               methods=["dsrl"], seeds=3, eval_seed=0, agents_per_program=4)
+    assert [r.seeds for r in later] == [(0,), (1,), (2,)]
+    assert [plan_lib.run_status(r) for r in later] == ["done", "fresh", "fresh"]
+    assert plan_lib.seed_groups(5, 1, 4, skip=frozenset({2})) == [(0, 1), (3, 4)]
+    (tmp_path / "lift_mjx" / "dsrl" / "seeds=0-1").mkdir()
+    (tmp_path / "lift_mjx" / "dsrl" / "seeds=0-1" / "config.json").write_text("{}")
+    with pytest.raises(plan_lib.ExperimentMismatchError, match="overlapping seed groups"):
+        plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",),
+                           methods=["dsrl"], seeds=3, eval_seed=0)
+
+
 def _fake_run(run: plan_lib.PlannedRun, done: bool, identity_of=None):
     run.directory.mkdir(parents=True, exist_ok=True)
     io_lib.write_json(run.directory / "config.json",

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+import re
 import shutil
 
 from configs import experiments as exp_cfg
@@ -66,10 +67,47 @@ def available_methods(experiment: exp_cfg.Experiment) -> tuple[list[str], list[s
     return ok, [m for m in experiment.methods if m not in ok]
 
 
-def seed_groups(seeds: int, settings: int, agents_per_program: int) -> list[tuple[int, ...]]:
-    """Consecutive seeds 0..seeds-1 cut into groups of max(1, agents_per_program // settings)."""
+def seed_groups(seeds: int, settings: int, agents_per_program: int,
+                skip: frozenset[int] = frozenset()) -> list[tuple[int, ...]]:
+    """Seeds 0..seeds-1 less `skip`; consecutive ones in groups of max(1, agents_per_program // settings)."""
     size = max(1, agents_per_program // max(1, settings))
-    return [tuple(range(s, min(seeds, s + size))) for s in range(0, seeds, size)]
+    groups: list[tuple[int, ...]] = []
+    for s in (s for s in range(seeds) if s not in skip):
+        if groups and groups[-1][-1] == s - 1 and len(groups[-1]) < size:
+            groups[-1] = groups[-1] + (s,)
+        else:
+            groups.append((s,))
+    return groups
+
+
+def groups_on_disk(method_dir: pathlib.Path, seeds: int) -> list[tuple[int, ...]]:
+    """The seed groups `method_dir` already holds (`seeds=<a>-<b>/config.json`), within 0..seeds-1.
+
+    An experiment's tasks may have been run at different --agents-per-program
+    (Lift's seeds as one program, Can's one seed per program, so that each fits
+    a session); the folders on disk say how, so that a later command resumes and
+    reports them whatever its own grouping. Overlapping groups are an error.
+    """
+    found = []
+    for d in sorted(method_dir.glob("seeds=*-*")) if method_dir.is_dir() else []:
+        m = re.fullmatch(r"seeds=(\d+)-(\d+)", d.name)
+        if m and (d / "config.json").exists() and int(m[2]) < seeds:
+            found.append(tuple(range(int(m[1]), int(m[2]) + 1)))
+    found.sort()
+    for a, b in zip(found, found[1:]):
+        if b[0] <= a[-1]:
+            raise ExperimentMismatchError(
+                f"{method_dir} holds overlapping seed groups seeds={a[0]}-{a[-1]} and seeds={b[0]}-{b[-1]}; "
+                "delete one of them")
+    return found
+
+
+def method_groups(method_dir: pathlib.Path, seeds: int, settings: int,
+                  agents_per_program: int) -> list[tuple[int, ...]]:
+    """The groups on disk, then the seeds they leave out grouped by `agents_per_program`."""
+    on_disk = groups_on_disk(method_dir, seeds)
+    covered = frozenset(s for g in on_disk for s in g)
+    return sorted(on_disk + seed_groups(seeds, settings, agents_per_program, skip=covered))
 
 
 def run_config(env: str, method: exp_cfg.Method, generator: str, scale: exp_cfg.Scale,
@@ -96,7 +134,8 @@ def make_plan(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, out: pathlib
                 settings *= len(values)
             # the base policy: one evaluation-only program over every seed (each seed's own
             # episodes, so that every trained seed has its paired base score)
-            groups = [tuple(range(seeds))] if method.algo == "base" else seed_groups(seeds, settings, per_program)
+            groups = [tuple(range(seeds))] if method.algo == "base" else \
+                method_groups(out / env / name, seeds, settings, per_program)
             for group in groups:
                 sub = "base" if method.algo == "base" else f"{name}/seeds={group[0]}-{group[-1]}"
                 directory = out / env / sub
