@@ -92,28 +92,31 @@ def execute_chunk(env, env_state, actions: jax.Array, alive: jax.Array, reward_s
     env_state: batched brax State (N,); actions (N, H, d_a); alive (N,) float,
     1 where the env's episode is running. Returns (final state, dict of (N,)
     arrays: reward (sum of reward + shift over executed steps), steps (executed
-    steps k), success (1 if any executed step succeeded), done, truncated).
+    steps k), success (1 if any executed step succeeded), done, truncated,
+    unstable (1 if the simulation went non-finite and ended the episode; envs/base.py)).
     """
     n = actions.shape[0]
     step = jax.vmap(env.step)
 
     def body(carry, action):
-        state, alive, reward, steps, success = carry
+        state, alive, reward, steps, success, unstable = carry
         new = step(state, action)
         reward = reward + alive * (new.reward + reward_shift)
         steps = steps + alive
         success = jnp.maximum(success, alive * new.metrics["success"])
+        unstable = jnp.maximum(unstable, alive * new.metrics.get("unstable", jnp.zeros_like(new.done)))
         state = tree_where(alive > 0, new, state)  # a finished sub-episode is frozen
         alive = alive * (1.0 - new.done)
-        return (state, alive, reward, steps, success), None
+        return (state, alive, reward, steps, success, unstable), None
 
     zeros = jnp.zeros((n,), jnp.float32)
-    carry = (env_state, alive.astype(jnp.float32), zeros, zeros, zeros)
-    (state, alive_out, reward, steps, success), _ = jax.lax.scan(body, carry,
+    carry = (env_state, alive.astype(jnp.float32), zeros, zeros, zeros, zeros)
+    (state, alive_out, reward, steps, success, unstable), _ = jax.lax.scan(body, carry,
                                                                  jnp.swapaxes(actions, 0, 1))
     done = state.done
     truncated = done * state.info["truncation"]
-    return state, dict(reward=reward, steps=steps, success=success, done=done, truncated=truncated)
+    return state, dict(reward=reward, steps=steps, success=success, done=done, truncated=truncated,
+                       unstable=unstable)
 
 
 def reset_done(env, env_state, key):
@@ -206,7 +209,8 @@ def _interval_program(cfg: TrainConfig, env, policy, algo):
         env_state = reset_done(env, env_state, k_reset)
         state = state.replace(env_state=env_state, key=key, iteration=state.iteration + 1,
                               env_steps=state.env_steps + n_envs * horizon)
-        stats = dict(episodes=jnp.sum(finished), successes=jnp.sum(finished * chunk["success"]))
+        stats = dict(episodes=jnp.sum(finished), successes=jnp.sum(finished * chunk["success"]),
+                     unstable=jnp.sum(chunk["unstable"]))
         return state, stats
 
     # ---- updates, one agent -------------------------------------------------
@@ -250,6 +254,8 @@ def _interval_program(cfg: TrainConfig, env, policy, algo):
         metrics["train_episodes"] = episodes
         metrics["train_success_rate"] = jnp.sum(stats["successes"], axis=0) / jnp.maximum(episodes, 1.0)
         metrics["updated_iterations"] = n_updated
+        # training episodes the simulation ended by going non-finite (envs/base.py)
+        metrics["train_unstable_episodes"] = jnp.sum(stats["unstable"], axis=0)
         metrics.update(jax.vmap(algo.report)(states))
         return states, metrics
 

@@ -233,7 +233,7 @@ class HandTaskEnv(Env):
     )
     success = self._success(d, info)
     obs = self._obs(d, info)
-    metrics = {"success": success}
+    metrics = {"success": success, "unstable": jnp.zeros(())}
     return State(pipeline_state=d, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()),
                  metrics=metrics, info=info)
 
@@ -253,10 +253,15 @@ class HandTaskEnv(Env):
       hand = self.osc_forces(x.qpos, x.qvel, pos_target, quat_target)
       return mjx.step(sys, x.replace(ctrl=jnp.concatenate([hand, fingers])))
 
-    d = jax.lax.fori_loop(0, scene.SUBSTEPS, substep, d)
+    d_new = jax.lax.fori_loop(0, scene.SUBSTEPS, substep, d)
+    # A simulation that went non-finite (MuJoCo's "unstable simulation") ends the episode
+    # as a failure, truncated, and keeps the last finite physics state, as robomimic's
+    # rollouts end an episode on robosuite's instability error; every finite step is unchanged.
+    stable = (jnp.all(jnp.isfinite(d_new.qpos)) & jnp.all(jnp.isfinite(d_new.qvel))).astype(jnp.float32)
+    d = jax.tree.map(lambda new, old: jnp.where(stable > 0, new, old), d_new, d)
     steps = info["steps"] + 1
-    success = self._success(d, info)
-    timeout = (steps >= self.horizon).astype(jnp.float32)
+    success = self._success(d, info) * stable
+    timeout = jnp.maximum((steps >= self.horizon).astype(jnp.float32), 1.0 - stable)
     done = jnp.maximum(success, timeout)
     info.update(steps=steps, truncation=timeout * (1.0 - success), target_pos=pos_target,
                 target_quat=quat_target, grip=grip)
@@ -265,7 +270,7 @@ class HandTaskEnv(Env):
     else:
       reward = jnp.maximum(self._dense_reward(d, info), success)
     obs = self._obs(d, info)
-    metrics = dict(state.metrics, success=success)
+    metrics = dict(state.metrics, success=success, unstable=1.0 - stable)
     return state.replace(pipeline_state=d, obs=obs, reward=reward.astype(jnp.float32),
                          done=done, metrics=metrics, info=info)
 

@@ -215,6 +215,21 @@ def test_done_reward_and_truncation_follow_success_and_horizon(lift_fns, placers
   assert float(s.done) == 1.0 and float(s.info["truncation"]) == 0.0
 
 
+def test_a_step_whose_physics_goes_non_finite_ends_the_episode_on_the_last_finite_state(lift_fns):
+  """A NaN command drives the simulation non-finite: the episode ends, truncated and failed,
+  the state stays the last finite one, and `unstable` says why; a finite step is untouched."""
+  env, reset, step, _ = lift_fns
+  s0 = step(reset(5), jnp.zeros(7))
+  assert float(s0.metrics["unstable"]) == 0.0 and float(s0.done) == 0.0
+  s1 = step(s0, jnp.full(7, jnp.nan))
+  assert float(s1.metrics["unstable"]) == 1.0
+  assert float(s1.done) == 1.0 and float(s1.info["truncation"]) == 1.0
+  assert float(s1.metrics["success"]) == 0.0 and np.isfinite(float(s1.reward))
+  assert np.all(np.isfinite(np.asarray(s1.obs)))
+  np.testing.assert_array_equal(np.asarray(s1.pipeline_state.qpos), np.asarray(s0.pipeline_state.qpos))
+  np.testing.assert_array_equal(np.asarray(s1.pipeline_state.qvel), np.asarray(s0.pipeline_state.qvel))
+
+
 def test_mjx_agrees_with_classic_mujoco(lift_fns):
   """The MJX model is a real MuJoCo model: same ctrl sequence, same motion."""
   env, reset, step, _ = lift_fns
