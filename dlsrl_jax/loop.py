@@ -89,7 +89,8 @@ def tree_where(cond: jax.Array, on_true, on_false):
 def execute_chunk(env, env_state, actions: jax.Array, alive: jax.Array, reward_shift):
     """Run the H actions of each env's chunk; stop accruing once an env is done.
 
-    env_state: batched brax State (N,); actions (N, H, d_a); alive (N,) float,
+    env_state: batched brax State (N,) whose metrics hold "success" and "unstable";
+    actions (N, H, d_a); alive (N,) float,
     1 where the env's episode is running. Returns (final state, dict of (N,)
     arrays: reward (sum of reward + shift over executed steps), steps (executed
     steps k), success (1 if any executed step succeeded), done, truncated,
@@ -104,7 +105,7 @@ def execute_chunk(env, env_state, actions: jax.Array, alive: jax.Array, reward_s
         reward = reward + alive * (new.reward + reward_shift)
         steps = steps + alive
         success = jnp.maximum(success, alive * new.metrics["success"])
-        unstable = jnp.maximum(unstable, alive * new.metrics.get("unstable", jnp.zeros_like(new.done)))
+        unstable = jnp.maximum(unstable, alive * new.metrics["unstable"])
         state = tree_where(alive > 0, new, state)  # a finished sub-episode is frozen
         alive = alive * (1.0 - new.done)
         return (state, alive, reward, steps, success, unstable), None

@@ -56,7 +56,7 @@ class ToyReachEnv(Env):
         goal = jax.random.uniform(k_goal, (2,), minval=-0.8, maxval=0.8)
         zero = jnp.zeros((), jnp.float32)
         return State(pipeline_state={"pos": pos, "goal": goal}, obs=self._obs(pos, goal),
-                     reward=zero, done=zero, metrics={"success": zero},
+                     reward=zero, done=zero, metrics={"success": zero, "unstable": zero},
                      info={"steps": jnp.zeros((), jnp.int32), "truncation": zero})
 
     def step(self, state: State, action) -> State:
@@ -69,7 +69,7 @@ class ToyReachEnv(Env):
         done = jnp.maximum(success, timeout)
         truncation = timeout * (1.0 - success)
         return State(pipeline_state={"pos": pos, "goal": goal}, obs=self._obs(pos, goal),
-                     reward=success, done=done, metrics={"success": success},
+                     reward=success, done=done, metrics={"success": success, "unstable": jnp.zeros((), jnp.float32)},
                      info={"steps": steps, "truncation": truncation})
 
 

@@ -89,7 +89,7 @@ def groups_on_disk(method_dir: pathlib.Path, seeds: int) -> list[tuple[int, ...]
     reports them whatever its own grouping. Overlapping groups are an error.
     """
     found = []
-    for d in sorted(method_dir.glob("seeds=*-*")) if method_dir.is_dir() else []:
+    for d in method_dir.glob("seeds=*-*") if method_dir.is_dir() else []:
         m = re.fullmatch(r"seeds=(\d+)-(\d+)", d.name)
         if m and (d / "config.json").exists() and int(m[2]) < seeds:
             found.append(tuple(range(int(m[1]), int(m[2]) + 1)))
