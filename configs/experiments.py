@@ -128,9 +128,11 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
                      ("selection_episodes", 50)),
           budget_fractions=(0.25, 0.5, 1.0),
           # Lift: measured on the rebuilt envs (fig4's dlsrl, 3 agents, 20k env steps per agent and
-          # one evaluation in 1,472 s); Can and Square: estimates from the env's cost per control
-          # step relative to Lift's (docs/envs.md), no training run measured yet.
-          reference_steps_per_second=(("lift_mjx", 14.0), ("can_mjx", 8.0), ("square_mjx", 5.0)),
+          # one evaluation in 1,472 s); Can: measured (fig4's dsrl and dlsrl seed 0, one-agent
+          # programs side by side, 80k env steps and five evaluations in about 4,500 s each);
+          # Square: an estimate, Can's rate x 84 / 154 (the two envs' control steps/s at batch 64,
+          # docs/envs.md "Throughput"), rounded up since the learner's cost is the same on both.
+          reference_steps_per_second=(("lift_mjx", 14.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
           cpu_sized=True),
     Scale("smoke", "cpu", seeds=1, agents_per_program=4,
           overrides=(("steps", 256), ("eval_every", 128), ("eval_episodes", 4), ("selection_episodes", 4),
