@@ -1,0 +1,31 @@
+# GPU call (one command of at most 10 minutes): one of the paper's experiments at its own budget
+# (`--scale=gpu`), cut into calls. Each call runs
+#   python -m dlsrl_jax.experiments $EXP --scale=gpu [--env ...] [--methods ...]
+# for TRAIN_TIMEOUT seconds in gpu_runs/$EXP-gpu, an ignored folder of the device's checkout that
+# stays there while the machine is warm, so the next call (the same command within the machine's
+# idle time) resumes from the runs' last checkpoints (written at every evaluation, every 50k env
+# steps per agent). A run cut off between two evaluations loses the work since the last one.
+# Every call then redraws the experiment's tables and figure (`--report`) and returns them with
+# each run's metrics.jsonl, config.json and summaries in experiment.tar (checkpoints stay behind:
+# they hold the replay buffers). A fresh machine starts the experiment from the beginning.
+#   EXP=fig4 ENVS=can_mjx METHODS=base,dlsrl,dsrl bash benchmarks/gpu/call_experiment.sh
+#   EXP=fig6 | EXP=fig7 ENVS=can_mjx | EXP=table1 ENVS=can_mjx      (docs/gpu.md lists the owed ones)
+# AGENTS sets --agents-per-program (default: the gpu scale's 20; fewer agents reach their first
+# checkpoint sooner, which matters when the machine may be taken back).
+source benchmarks/gpu/setup.sh || exit 1
+: "${EXP:?set EXP to one of fig4, fig6, fig7, table1}"
+T=${TRAIN_TIMEOUT:-540}
+DIR=gpu_runs/$EXP-gpu
+ARGS=(--scale=gpu --out=$DIR --no-progress)
+for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
+[ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
+[ -n "${AGENTS:-}" ] && ARGS+=(--agents-per-program=$AGENTS)
+mkdir -p gpu_runs
+python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | grep -v -i warp
+timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.log 2>&1
+echo "experiment command exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
+grep -v -i warp $OUT/experiment.log | tail -n 20
+python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | grep -v -i warp | tail -n 30
+tar -cf $OUT/experiment.tar --exclude=checkpoints -C gpu_runs $EXP-gpu
+nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
+ls -la $OUT
