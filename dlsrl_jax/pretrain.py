@@ -239,19 +239,23 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
 # ----------------------------------------------------------------------------
 
 
-def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
-    """A jitted fn(params, key, noise_scale=1) -> (success (B,), episode_length (B,)) for `batch_size` episodes.
+def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None):
+    """A jitted fn(params, key, noise_scale=1) -> (success (B,), episode_length (B,), peaks (B, K)).
 
     Each chunk: z ~ s N(0, I) (s = noise_scale, 1 unless the noise
     sensitivity is measured), a = G_phi(o, z) (no injection), all H actions
     executed, then re-plan. An episode succeeds if any step's success
     predicate held before the episode ended; its length is the number of
-    control steps until done (success or `max_episode_steps`).
+    control steps until done (success or `max_episode_steps`). `peaks`, an
+    optional fn(batched env state) -> (B, K), gives per-step statistics whose
+    maximum over each episode's steps is returned (K = 0 without it), e.g. the
+    object's angular speed.
     """
     horizon, action_dim = policy.horizon, policy.action_dim
     num_chunks = math.ceil(env.max_episode_steps / horizon)
     reset = jax.vmap(env.reset)
     step = jax.vmap(env.step)
+    peaks = peaks or (lambda state: jnp.zeros((batch_size, 0)))
 
     @jax.jit
     def evaluate(params, key, noise_scale=1.0):
@@ -260,27 +264,28 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int):
         done = jnp.zeros((batch_size,), bool)
         success = jnp.zeros((batch_size,), bool)
         length = jnp.zeros((batch_size,), jnp.int32)
+        peak = jnp.full_like(peaks(state), -jnp.inf)
 
         def chunk_step(carry, chunk_key):
-            state, done, success, length = carry
+            state = carry[0]
             z = noise_scale * jax.random.normal(chunk_key, (batch_size, horizon, action_dim))
             actions = policy.sample(params, state.obs, z)
 
             def env_step(carry, action):
-                state, done, success, length = carry
+                state, done, success, length, peak = carry
                 state = step(state, action)
                 length = length + (~done).astype(jnp.int32)
                 success = success | ((state.metrics["success"] > 0) & ~done)
+                peak = jnp.where(done[:, None], peak, jnp.maximum(peak, peaks(state)))
                 done = done | (state.done > 0)
-                return (state, done, success, length), None
+                return (state, done, success, length, peak), None
 
-            carry, _ = jax.lax.scan(env_step, (state, done, success, length),
-                                    jnp.swapaxes(actions, 0, 1))
+            carry, _ = jax.lax.scan(env_step, carry, jnp.swapaxes(actions, 0, 1))
             return carry, None
 
-        (_, _, success, length), _ = jax.lax.scan(
-            chunk_step, (state, done, success, length), jax.random.split(k_noise, num_chunks))
-        return success, length
+        (_, _, success, length, peak), _ = jax.lax.scan(
+            chunk_step, (state, done, success, length, peak), jax.random.split(k_noise, num_chunks))
+        return success, length, peak
 
     return evaluate
 
@@ -310,7 +315,7 @@ def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
         t0 = time.time()
         for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True,
                       leave=False):
-            success, length = evaluate(params, k, noise_scale)
+            success, length, _ = evaluate(params, k, noise_scale)
             successes.append(np.asarray(success))
             lengths.append(np.asarray(length))
         success = np.concatenate(successes)[:num_episodes]

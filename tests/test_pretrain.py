@@ -121,3 +121,20 @@ def test_probe_stops_training_and_band_ranking():
     ranked = sorted([0.05, 0.30, 0.45, 0.20, 0.90],
                     key=lambda s: pretrain.band_distance(s, band))
     assert ranked[:2] == [0.30, 0.20] and ranked[-1] == 0.90
+
+
+def test_evaluator_peaks_are_taken_over_each_episodes_own_steps_only():
+    """`peaks` is maxed over the steps up to and including the one that ends the episode: an
+    episode's peak of the env's step counter is its length, not the steps the batch ran past it."""
+    from test_loop_toyenv import shared_env, shared_policy
+
+    env, policy = shared_env(), shared_policy()
+    evaluate = pretrain.make_evaluator(policy, env, batch_size=8,
+                                       peaks=lambda s: s.info["steps"][:, None].astype(jnp.float32))
+    success, length, peak = evaluate(policy.params, jax.random.PRNGKey(3))
+    assert peak.shape == (8, 1)
+    np.testing.assert_array_equal(peak[:, 0], length)
+    assert 0 < int(length.min()) and int(length.max()) <= env.max_episode_steps
+    no_peaks = pretrain.make_evaluator(policy, env, batch_size=8)(policy.params, jax.random.PRNGKey(3))
+    assert no_peaks[2].shape == (8, 0)
+    np.testing.assert_array_equal(no_peaks[0], success)
