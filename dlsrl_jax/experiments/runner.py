@@ -49,9 +49,13 @@ def default_loaders() -> Loaders:
 
 
 def expected_seconds(plan: list[PlannedRun], scale: exp_cfg.Scale) -> float | None:
-    """Time left at the scale's reference rates (one agent's env steps/s per task); None if unknown."""
+    """Time left at the scale's reference rates (one agent's env steps/s per task); None if unknown.
+
+    A program's agents train together, each at the reference rate, so a run takes its env steps
+    per agent over that rate; the programs run one after another.
+    """
     rates = dict(scale.reference_steps_per_second)
-    left = [(r.env, r.work - plan_lib.work_done(r)) for r in plan]
+    left = [(r.env, (r.work - plan_lib.work_done(r)) / max(1, r.num_agents)) for r in plan if r.work]
     if not rates or any(env not in rates for env, w in left if w > 0):
         return None
     return sum(w / rates[env] for env, w in left)
