@@ -8,7 +8,9 @@ than each threshold and those the env ended as unstable. Run by hand:
 
     python benchmarks/object_spin.py --env=can_mjx --generator=diffusion --episodes=200
 
-The success column reproduces the shipped policy's rate at its eval seed.
+At the default batch of 200, the episodes are the shipped policy's own
+evaluation episodes (its metadata's eval seed), so the success rate
+reproduces the shipped one; another batch size draws other episodes.
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. can_mjx")
     p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"))
     p.add_argument("--episodes", type=int, default=200, help="episodes (1..5000)")
-    p.add_argument("--batch-size", type=int, default=100, help="episodes per compiled batch (1..1000)")
+    p.add_argument("--batch-size", type=int, default=200, help="episodes per compiled batch (1..1000); "
+                   "the episodes depend on it, and 200 gives the shipped evaluation's")
     p.add_argument("--seed", type=int, default=None, help="episode seed (default: the policy's eval seed)")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
