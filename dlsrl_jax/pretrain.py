@@ -10,8 +10,10 @@ weights, round the EMA weights to bfloat16 (what is stored), evaluate that
 frozen policy (z ~ N(0, I), no injection) on seeded episodes, and write an
 orbax checkpoint whose metadata holds the recipe, the data's provenance and
 the evaluation. A checkpoint of the EMA weights is also written every
-`--save-every` steps and on Ctrl-C (metadata "complete": false), so an
-interrupted run loses nothing.
+`--save-every` steps and on Ctrl-C (metadata "complete": false), with the
+complete training state (optimiser, EMA, probes, losses) beside it in
+runs/pretrain_resume/: `--resume` continues an interrupted run with the same
+numbers as an uninterrupted one.
 
 Runs unchanged on CPU or GPU (JAX picks the backend).
 """
@@ -36,6 +38,7 @@ import optax
 from tqdm.auto import tqdm
 
 from configs.pretrain import SMOKE_OVERRIDES, PretrainRecipe, recipe_for
+from dlsrl_jax import io as io_lib
 from dlsrl_jax.generator import normalizer
 from dlsrl_jax.generator.checkpoint import ENV_NAMES, POLICIES_DIR, policy_dir, save_policy
 from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, init_policy
@@ -182,12 +185,14 @@ def bf16_round(tree):
 def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
                  recipe: PretrainRecipe, key: chex.PRNGKey, *, steps_per_call: int = 100,
                  on_checkpoint=None, save_every: int = 0, on_probe=None,
-                 probe_steps=(), progress: bool = True):
+                 probe_steps=(), progress: bool = True, start=None):
     """Behaviour-clone `policy` on (obs, chunks) (raw env units). Returns (policy, losses).
 
     The returned policy holds the EMA weights and the normaliser fitted on
-    the data. `on_checkpoint(policy, steps_done)` is called every
-    `save_every` steps and on KeyboardInterrupt (then re-raised);
+    the data. `on_checkpoint(policy, steps_done, state, losses)` is called
+    every `save_every` steps and on KeyboardInterrupt (then re-raised), with
+    the complete TrainState and the losses so far; `start = (state, losses)`
+    from such a call continues that run exactly (same steps, same numbers).
     `on_probe(policy, steps_done) -> stop` after each call that passes one of
     `probe_steps`, and training ends early when it returns True.
     """
@@ -201,7 +206,12 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
     steps_per_call = max(1, min(steps_per_call, recipe.steps))
     num_calls = math.ceil(recipe.steps / steps_per_call)
     init_state, train_many = make_train_fns(policy, recipe, steps_per_call)
-    state = init_state(key)
+    state, losses = start if start is not None else (init_state(key), [])
+    losses = [np.asarray(losses, np.float32)] if len(losses) else []
+    done_calls = int(state.step) // steps_per_call
+    if int(state.step) % steps_per_call or int(state.step) > num_calls * steps_per_call:
+        raise ValueError(f"cannot continue from step {int(state.step)} in calls of {steps_per_call} "
+                         f"steps up to {recipe.steps}: resume with the --steps-per-call it was saved with")
 
     def current_policy(s):
         return dataclasses.replace(policy, params={"net": s.ema_params, "normalizer": stats})
@@ -209,29 +219,30 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
     def crossed(every, steps_done):
         return every and steps_done // every > (steps_done - steps_per_call) // every
 
-    losses = []
-    bar = tqdm(range(num_calls), desc=f"pretrain {policy.kind}", unit="x%d steps" % steps_per_call,
-               disable=not progress, dynamic_ncols=True)
+    def checkpoint(s):
+        if on_checkpoint is not None:
+            on_checkpoint(current_policy(s), int(s.step), s, np.concatenate(losses or [np.zeros(0)]))
+
+    bar = tqdm(range(done_calls, num_calls), desc=f"pretrain {policy.kind}",
+               unit="x%d steps" % steps_per_call, disable=not progress, dynamic_ncols=True)
     try:
         for call in bar:
             state, loss_chunk = train_many(state, obs_n, chunks_n)
-            loss_chunk = np.asarray(loss_chunk)
-            losses.append(loss_chunk)
-            bar.set_postfix(loss=f"{loss_chunk.mean():.4f}")
+            losses.append(np.asarray(loss_chunk))
+            bar.set_postfix(loss=f"{losses[-1].mean():.4f}")
             steps_done = (call + 1) * steps_per_call
-            if on_checkpoint is not None and crossed(save_every, steps_done):
-                on_checkpoint(current_policy(state), steps_done)
             passed_probe = any(steps_done - steps_per_call < p <= steps_done for p in probe_steps)
             if on_probe is not None and passed_probe and call + 1 < num_calls:
                 if on_probe(current_policy(state), steps_done):
                     break
+            if crossed(save_every, steps_done):  # after the probe: a resumed run has its result
+                checkpoint(state)
     except KeyboardInterrupt:
-        if on_checkpoint is not None:
-            on_checkpoint(current_policy(state), int(state.step))
+        checkpoint(state)
         raise
     finally:
         bar.close()
-    return current_policy(state), np.concatenate(losses)[: recipe.steps]
+    return current_policy(state), np.concatenate(losses or [np.zeros(0)])[: recipe.steps]
 
 
 # ----------------------------------------------------------------------------
@@ -412,17 +423,66 @@ def _final_metadata(provenance: dict, chosen_steps: int, probes: list[dict], tra
                 eval=evaluation)
 
 
+def default_resume_dir(env_name: str, kind: str) -> pathlib.Path:
+    return REPO_ROOT / "runs" / "pretrain_resume" / f"{env_name}_{kind}"
+
+
+class _Progress:
+    """What a pretraining run has learnt besides its TrainState: probes, the best probed policy
+    (nearest the band), losses and training time; saved beside the state so a run resumes."""
+
+    def __init__(self, band):
+        self.band, self.probes, self.best, self.train_seconds = band, [], None, 0.0
+
+    def add(self, result: dict, frozen_p: FrozenPolicy) -> None:
+        self.probes.append(result)
+        if self.best is None or band_distance(result["success_rate"], self.band) < band_distance(
+                self.best[0]["success_rate"], self.band):
+            self.best = (result, frozen_p)
+
+
+def _save_resume(path: pathlib.Path, identity: dict, state: TrainState, losses: np.ndarray,
+                 progress: _Progress, steps: int, fallback_params) -> None:
+    padded = np.full((steps,), np.nan, np.float32)
+    padded[:len(losses)] = losses
+    best_params = progress.best[1].params if progress.best else fallback_params
+    io_lib.save_replacing(path, {"train": state, "losses": padded, "best_params": best_params}, {
+        "identity": identity, "steps_done": int(state.step), "losses": int(len(losses)),
+        "probes": progress.probes, "best": progress.best[0] if progress.best else None,
+        "train_seconds": progress.train_seconds})
+
+
+def _load_resume(path: pathlib.Path, identity: dict, like_state: TrainState, policy: FrozenPolicy,
+                 steps: int, progress: _Progress):
+    """(TrainState, losses) of the run saved at `path`; fills `progress`. Refuses other settings."""
+    like = {"train": like_state, "losses": np.zeros((steps,), np.float32), "best_params": policy.params}
+    tree, meta = io_lib.restore(path, like)
+    identity = json.loads(json.dumps(identity))  # as the saved JSON reads back (tuples become lists)
+    if meta["identity"] != identity:
+        diff = sorted(k for k in identity if meta["identity"].get(k) != identity[k])
+        raise ValueError(f"{path} was saved by a pretraining run of other settings ({', '.join(diff)} "
+                         "differ): resume it with the same recipe and data, or start afresh without --resume")
+    progress.probes, progress.train_seconds = meta["probes"], float(meta["train_seconds"])
+    if meta["best"] is not None:
+        progress.best = (meta["best"], dataclasses.replace(policy, params=tree["best_params"]))
+    return tree["train"], np.asarray(tree["losses"])[:meta["losses"]]
+
+
 def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: pathlib.Path,
                  data_path: pathlib.Path, eval_batch: int = 200, save_every: int = 5000,
                  steps_per_call: int = 100, arch: dict | None = None,
                  progress: bool = True, command: str = "",
-                 max_train_seconds: float = 0.0) -> dict:
+                 max_train_seconds: float = 0.0, resume_dir: pathlib.Path | None = None,
+                 resume: bool = False) -> dict:
     """Train, evaluate and save one base policy; returns its metadata.
 
     max_train_seconds > 0 ends training at the first probe after that much wall
     time (as if a probe had landed in the band): the probed policy nearest the
     band is kept and evaluated, so a time-limited run (a GPU lease) still ends
-    with a complete, evaluated checkpoint. 0: no limit.
+    with a complete, evaluated checkpoint. 0: no limit. Every `save_every`
+    steps the complete training state goes to `resume_dir/latest` (default
+    runs/pretrain_resume/<env>_<generator>); `resume` continues from it, with
+    the same numbers as an uninterrupted run.
     """
     arch = dict(arch or {})
     demos, finite, obs, chunks = _training_pairs(env_name, recipe, data_path, arch.get("horizon", 4))
@@ -432,48 +492,59 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
     out_dir = policy_dir(env_name, kind, out_root)
     provenance = _provenance(env_name, kind, recipe, data_path, demos, finite, len(obs), command,
                              max_train_seconds)
+    latest = pathlib.Path(resume_dir or default_resume_dir(env_name, kind)) / "latest"
+    identity = {"env": env_name, "generator": kind, "recipe": recipe.to_dict(), "arch": arch,
+                "data_sha256": provenance["data"]["sha256"], "steps_per_call": steps_per_call}
+    band = tuple(recipe.target_success)
+    run = _Progress(band)
+    start = None
+    if resume and io_lib.checkpoint_exists(latest):
+        like = make_train_fns(policy, recipe, steps_per_call)[0](key_train)
+        start = _load_resume(latest, identity, like, policy, recipe.steps, run)
+        print(f"[{env_name} {kind}] resuming at step {int(start[0].step)} from {latest}", flush=True)
+    elif resume:
+        print(f"[{env_name} {kind}] no saved state at {latest}: starting afresh", flush=True)
 
-    def save_partial(p: FrozenPolicy, steps_done: int):
+    def save_partial(p: FrozenPolicy, steps_done: int, state: TrainState, losses: np.ndarray):
         meta = dict(provenance, complete=False, steps_done=int(steps_done))
         save_policy(dataclasses.replace(p, params=bf16_round(p.params), metadata=meta), out_dir)
+        run.train_seconds += time.time() - clock[0]
+        clock[0] = time.time()
+        _save_resume(latest, identity, state, losses, run, recipe.steps, policy.params)
 
     # Probes: the EMA policy (as stored, bf16) every probe_every steps on episodes of another
     # seed than the final evaluation's; training stops once a probe lands in the target band,
     # and the probed policy nearest the band is kept (the final policy is a candidate too).
     evaluate = episode_evaluator(policy, env_name, recipe.eval_episodes, eval_batch, progress)
-    band = tuple(recipe.target_success)
-    probes: list[dict] = []
-    candidates: list[tuple[dict, FrozenPolicy]] = []
 
     def probe(p: FrozenPolicy, steps_done: int) -> bool:
         frozen_p = dataclasses.replace(p, params=bf16_round(p.params))
         result = evaluate(frozen_p.params, recipe.eval_seed + 1)
         result["steps"] = int(steps_done)
-        probes.append(result)
-        candidates.append((result, frozen_p))
+        run.add(result, frozen_p)
         tqdm.write(f"[{env_name} {kind}] probe at {steps_done} steps: success "
                    f"{result['success_rate']:.3f} (target band {band})")
-        out_of_time = 0 < max_train_seconds < time.time() - t0
+        out_of_time = 0 < max_train_seconds < run.train_seconds + time.time() - clock[0]
         if out_of_time:
             tqdm.write(f"[{env_name} {kind}] training time limit ({max_train_seconds:.0f} s) reached")
         return out_of_time or band[0] <= result["success_rate"] <= band[1]
 
-    t0 = time.time()
+    clock = [time.time()]
     trained, losses = train_policy(policy, obs, chunks, recipe, key_train,
                                    steps_per_call=steps_per_call, on_checkpoint=save_partial,
                                    save_every=save_every, on_probe=probe,
-                                   probe_steps=probe_schedule(recipe), progress=progress)
-    train_seconds = time.time() - t0
+                                   probe_steps=probe_schedule(recipe), progress=progress, start=start)
+    run.train_seconds += time.time() - clock[0]
     steps_trained = len(losses)
     frozen = dataclasses.replace(trained, params=bf16_round(trained.params))
     chosen_steps = steps_trained
     if recipe.probe_every:
-        if not probes or probes[-1]["steps"] != steps_trained:  # the last one not probed yet
+        if not run.probes or run.probes[-1]["steps"] != steps_trained:  # the last one not probed yet
             probe(trained, steps_trained)
-        best, frozen = min(candidates, key=lambda c: band_distance(c[0]["success_rate"], band))
+        best, frozen = run.best
         chosen_steps = best["steps"]
     evaluation = evaluate(frozen.params, recipe.eval_seed)
-    meta = _final_metadata(provenance, chosen_steps, probes, train_seconds, losses, evaluation)
+    meta = _final_metadata(provenance, chosen_steps, run.probes, run.train_seconds, losses, evaluation)
     save_policy(dataclasses.replace(frozen, metadata=meta), out_dir)
     print(f"[{env_name} {kind}] kept the policy after {chosen_steps} steps: success "
           f"{evaluation['success_rate']:.3f} over "
@@ -554,8 +625,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--max-train-seconds", type=_float_in(0.0, 1e7), default=0.0,
                    help="end training at the first probe after this wall time, keeping the probed "
                         "policy nearest the band (0: no limit; for time-limited machines)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the complete training state saved every --save-every steps "
+                        "(in --resume-dir), with the same numbers as an uninterrupted run; the same "
+                        "recipe, data and --steps-per-call are required")
+    p.add_argument("--resume-dir", default=None,
+                   help="where that state is kept (default: runs/pretrain_resume/<env>_<generator>; "
+                        "one (env, generator) only)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.resume_dir is not None and "all" in (args.env, args.generator):
+        p.error("--resume-dir names one run's folder: give one --env and one --generator")
+    return args
 
 
 def main(argv=None) -> list[dict]:
@@ -587,7 +668,9 @@ def main(argv=None) -> list[dict]:
                                         save_every=args.save_every,
                                         steps_per_call=args.steps_per_call,
                                         progress=not args.no_progress, command=command,
-                                        max_train_seconds=args.max_train_seconds))
+                                        max_train_seconds=args.max_train_seconds,
+                                        resume_dir=args.resume_dir and pathlib.Path(args.resume_dir),
+                                        resume=args.resume))
     print("\nenv          generator   success  mean_len  loss_last")
     for m in results:
         print(f"{m['env']:<12} {m['generator']:<10} {m['eval']['success_rate']:>7.3f} "

@@ -138,3 +138,40 @@ def test_evaluator_peaks_are_taken_over_each_episodes_own_steps_only():
     no_peaks = pretrain.make_evaluator(policy, env, batch_size=8)(policy.params, jax.random.PRNGKey(3))
     assert no_peaks[2].shape == (8, 0)
     np.testing.assert_array_equal(no_peaks[0], success)
+
+
+def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninterrupted_run(tmp_path):
+    obs, actions, ends = synthetic_demos(num_episodes=2, length=10)
+    obs_c, chunks = pretrain.build_chunks(obs, actions, ends, horizon=4)
+    recipe = recipe_for("lift_mjx", steps=60, batch_size=8, warmup_steps=5)
+    policy = init_policy(jax.random.PRNGKey(0), OBS_DIM, kind="diffusion", **SMALL)
+    key = jax.random.PRNGKey(1)
+    whole, whole_losses = pretrain.train_policy(policy, obs_c, chunks, recipe, key,
+                                                steps_per_call=20, progress=False)
+    path, identity = tmp_path / "latest", {"recipe": recipe.to_dict()}
+
+    def save_and_stop(p, steps_done, state, losses):
+        run = pretrain._Progress((0.1, 0.3))
+        run.add({"success_rate": 0.2, "steps": steps_done}, p)
+        pretrain._save_resume(path, identity, state, losses, run, recipe.steps, policy.params)
+        raise KeyboardInterrupt  # the session ends here
+
+    with pytest.raises(KeyboardInterrupt):
+        pretrain.train_policy(policy, obs_c, chunks, recipe, key, steps_per_call=20,
+                              on_checkpoint=save_and_stop, save_every=40, progress=False)
+    like = pretrain.make_train_fns(policy, recipe, 20)[0](key)
+    run = pretrain._Progress((0.1, 0.3))
+    state, losses = pretrain._load_resume(path, identity, like, policy, recipe.steps, run)
+    assert int(state.step) == 40 and losses.shape == (40,)
+    assert run.probes == [{"success_rate": 0.2, "steps": 40}] and run.best[0]["steps"] == 40
+    resumed, resumed_losses = pretrain.train_policy(policy, obs_c, chunks, recipe, key,
+                                                    steps_per_call=20, progress=False,
+                                                    start=(state, losses))
+    np.testing.assert_array_equal(resumed_losses, whole_losses)
+    jax.tree.map(np.testing.assert_array_equal, resumed.params, whole.params)
+    with pytest.raises(ValueError, match="other settings"):
+        pretrain._load_resume(path, {"recipe": recipe_for("lift_mjx", steps=61).to_dict()}, like,
+                              policy, recipe.steps, pretrain._Progress((0.1, 0.3)))
+    with pytest.raises(ValueError, match="--steps-per-call"):
+        pretrain.train_policy(policy, obs_c, chunks, recipe, key, steps_per_call=30, progress=False,
+                              start=(state, losses))
