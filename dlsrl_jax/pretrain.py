@@ -468,6 +468,35 @@ def _load_resume(path: pathlib.Path, identity: dict, like_state: TrainState, pol
     return tree["train"], np.asarray(tree["losses"])[:meta["losses"]]
 
 
+def _resume_point(latest: pathlib.Path, identity: dict, like: TrainState, policy: FrozenPolicy,
+                  steps: int, run: _Progress, label: str):
+    """`start` for train_policy: the state saved at `latest`, or None (a fresh run) if none is."""
+    if not io_lib.checkpoint_exists(latest):
+        print(f"{label} no saved state at {latest}: starting afresh", flush=True)
+        return None
+    start = _load_resume(latest, identity, like, policy, steps, run)
+    print(f"{label} resuming at step {int(start[0].step)} from {latest}", flush=True)
+    return start
+
+
+def _keep_and_save(trained: FrozenPolicy, losses: np.ndarray, recipe: PretrainRecipe, run: _Progress,
+                   probe, evaluate, provenance: dict, out_dir: pathlib.Path) -> dict:
+    """Evaluate the policy to ship (the probed one nearest the band, or the last), save it with its
+    complete metadata, and return that metadata."""
+    steps_trained = len(losses)
+    frozen = dataclasses.replace(trained, params=bf16_round(trained.params))
+    chosen_steps = steps_trained
+    if recipe.probe_every:
+        if not run.probes or run.probes[-1]["steps"] != steps_trained:  # the last one not probed yet
+            probe(trained, steps_trained)
+        best, frozen = run.best
+        chosen_steps = best["steps"]
+    evaluation = evaluate(frozen.params, recipe.eval_seed)
+    meta = _final_metadata(provenance, chosen_steps, run.probes, run.train_seconds, losses, evaluation)
+    save_policy(dataclasses.replace(frozen, metadata=meta), out_dir)
+    return meta
+
+
 def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: pathlib.Path,
                  data_path: pathlib.Path, eval_batch: int = 200, save_every: int = 5000,
                  steps_per_call: int = 100, arch: dict | None = None,
@@ -498,12 +527,9 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
     band = tuple(recipe.target_success)
     run = _Progress(band)
     start = None
-    if resume and io_lib.checkpoint_exists(latest):
+    if resume:
         like = make_train_fns(policy, recipe, steps_per_call)[0](key_train)
-        start = _load_resume(latest, identity, like, policy, recipe.steps, run)
-        print(f"[{env_name} {kind}] resuming at step {int(start[0].step)} from {latest}", flush=True)
-    elif resume:
-        print(f"[{env_name} {kind}] no saved state at {latest}: starting afresh", flush=True)
+        start = _resume_point(latest, identity, like, policy, recipe.steps, run, f"[{env_name} {kind}]")
 
     def save_partial(p: FrozenPolicy, steps_done: int, state: TrainState, losses: np.ndarray):
         meta = dict(provenance, complete=False, steps_done=int(steps_done))
@@ -535,18 +561,9 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
                                    save_every=save_every, on_probe=probe,
                                    probe_steps=probe_schedule(recipe), progress=progress, start=start)
     run.train_seconds += time.time() - clock[0]
-    steps_trained = len(losses)
-    frozen = dataclasses.replace(trained, params=bf16_round(trained.params))
-    chosen_steps = steps_trained
-    if recipe.probe_every:
-        if not run.probes or run.probes[-1]["steps"] != steps_trained:  # the last one not probed yet
-            probe(trained, steps_trained)
-        best, frozen = run.best
-        chosen_steps = best["steps"]
-    evaluation = evaluate(frozen.params, recipe.eval_seed)
-    meta = _final_metadata(provenance, chosen_steps, run.probes, run.train_seconds, losses, evaluation)
-    save_policy(dataclasses.replace(frozen, metadata=meta), out_dir)
-    print(f"[{env_name} {kind}] kept the policy after {chosen_steps} steps: success "
+    meta = _keep_and_save(trained, losses, recipe, run, probe, evaluate, provenance, out_dir)
+    evaluation = meta["eval"]
+    print(f"[{env_name} {kind}] kept the policy after {meta['steps_done']} steps: success "
           f"{evaluation['success_rate']:.3f} over "
           f"{evaluation['episodes']} episodes, mean length {evaluation['mean_episode_length']:.1f}"
           f" / {evaluation['max_episode_steps']}; loss {meta['train']['loss_first']:.4f} -> "

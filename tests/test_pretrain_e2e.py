@@ -27,3 +27,22 @@ def test_pretrain_cli_smoke_lift(kind, tmp_path):
     z = jax.random.normal(jax.random.PRNGKey(0), (2, 4, 7))
     actions = policy.sample(policy.params, obs, z)
     assert actions.shape == (2, 4, 7) and bool(jnp.all(jnp.abs(actions) <= 1.0))
+
+
+@pytest.mark.slow
+def test_pretrain_cli_resumes_from_its_saved_state(tmp_path):
+    """A run stopped after its last save resumes there and ships the same policy and evaluation."""
+    common = ["--env=lift_mjx", "--generator=flow", "--smoke", "--eval-batch=8", "--save-every=100",
+              f"--data-dir={tmp_path / 'data'}", f"--resume-dir={tmp_path / 'resume'}", "--no-progress"]
+    first = pretrain.main(common + [f"--out={tmp_path / 'a'}"])[0]
+    assert (tmp_path / "resume" / "latest").is_dir()
+    again = pretrain.main(common + [f"--out={tmp_path / 'b'}", "--resume"])[0]
+    assert again["eval"]["success_rate"] == first["eval"]["success_rate"]
+    def probed(meta):
+        return [(p["steps"], p["success_rate"]) for p in meta["probes"]]
+
+    assert again["steps_done"] == first["steps_done"] and probed(again) == probed(first)
+    a, b = load("lift_mjx", "flow", root=tmp_path / "a"), load("lift_mjx", "flow", root=tmp_path / "b")
+    jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)) or pytest.fail("params differ"), a.params, b.params)
+    with pytest.raises(ValueError, match="other settings"):
+        pretrain.main(common + [f"--out={tmp_path / 'c'}", "--resume", "--lr=1e-3"])
