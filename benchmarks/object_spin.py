@@ -49,10 +49,8 @@ def spin_and_instability(env):
     """fn(batched state) -> (B, 2): the object's angular speed (rad/s) and the env's unstable flag."""
     import jax.numpy as jnp
 
-    lo = env._obj_vadr + 3  # a free joint's dofs: 3 linear, then 3 angular
-
     def peaks(state):
-        speed = jnp.linalg.norm(state.pipeline_state.qvel[:, lo:lo + 3], axis=-1)
+        speed = jnp.linalg.norm(env.obj_angvel(state.pipeline_state), axis=-1)
         return jnp.stack([speed, state.metrics["unstable"]], axis=-1)
 
     return peaks

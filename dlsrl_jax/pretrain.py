@@ -219,9 +219,12 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
     def crossed(every, steps_done):
         return every and steps_done // every > (steps_done - steps_per_call) // every
 
+    def losses_so_far():
+        return np.concatenate(losses) if losses else np.zeros((0,), np.float32)
+
     def checkpoint(s):
         if on_checkpoint is not None:
-            on_checkpoint(current_policy(s), int(s.step), s, np.concatenate(losses or [np.zeros(0)]))
+            on_checkpoint(current_policy(s), int(s.step), s, losses_so_far())
 
     bar = tqdm(range(done_calls, num_calls), desc=f"pretrain {policy.kind}",
                unit="x%d steps" % steps_per_call, disable=not progress, dynamic_ncols=True)
@@ -242,7 +245,7 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
         raise
     finally:
         bar.close()
-    return current_policy(state), np.concatenate(losses or [np.zeros(0)])[: recipe.steps]
+    return current_policy(state), losses_so_far()[: recipe.steps]
 
 
 # ----------------------------------------------------------------------------
@@ -432,7 +435,14 @@ class _Progress:
     (nearest the band), losses and training time; saved beside the state so a run resumes."""
 
     def __init__(self, band):
-        self.band, self.probes, self.best, self.train_seconds = band, [], None, 0.0
+        self.band, self.probes, self.best = band, [], None
+        self.seconds_before = 0.0  # training time of the earlier invocations a resumed run continues
+        self.started, self.stopped = time.time(), None
+
+    @property
+    def train_seconds(self) -> float:
+        """Training time so far (probes included), over every invocation of the run."""
+        return self.seconds_before + (self.stopped or time.time()) - self.started
 
     def add(self, result: dict, frozen_p: FrozenPolicy) -> None:
         self.probes.append(result)
@@ -462,7 +472,7 @@ def _load_resume(path: pathlib.Path, identity: dict, like_state: TrainState, pol
         diff = sorted(k for k in identity if meta["identity"].get(k) != identity[k])
         raise ValueError(f"{path} was saved by a pretraining run of other settings ({', '.join(diff)} "
                          "differ): resume it with the same recipe and data, or start afresh without --resume")
-    progress.probes, progress.train_seconds = meta["probes"], float(meta["train_seconds"])
+    progress.probes, progress.seconds_before = meta["probes"], float(meta["train_seconds"])
     if meta["best"] is not None:
         progress.best = (meta["best"], dataclasses.replace(policy, params=tree["best_params"]))
     return tree["train"], np.asarray(tree["losses"])[:meta["losses"]]
@@ -534,8 +544,6 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
     def save_partial(p: FrozenPolicy, steps_done: int, state: TrainState, losses: np.ndarray):
         meta = dict(provenance, complete=False, steps_done=int(steps_done))
         save_policy(dataclasses.replace(p, params=bf16_round(p.params), metadata=meta), out_dir)
-        run.train_seconds += time.time() - clock[0]
-        clock[0] = time.time()
         _save_resume(latest, identity, state, losses, run, recipe.steps, policy.params)
 
     # Probes: the EMA policy (as stored, bf16) every probe_every steps on episodes of another
@@ -550,17 +558,17 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
         run.add(result, frozen_p)
         tqdm.write(f"[{env_name} {kind}] probe at {steps_done} steps: success "
                    f"{result['success_rate']:.3f} (target band {band})")
-        out_of_time = 0 < max_train_seconds < run.train_seconds + time.time() - clock[0]
+        out_of_time = 0 < max_train_seconds < run.train_seconds
         if out_of_time:
             tqdm.write(f"[{env_name} {kind}] training time limit ({max_train_seconds:.0f} s) reached")
         return out_of_time or band[0] <= result["success_rate"] <= band[1]
 
-    clock = [time.time()]
+    run.started = time.time()
     trained, losses = train_policy(policy, obs, chunks, recipe, key_train,
                                    steps_per_call=steps_per_call, on_checkpoint=save_partial,
                                    save_every=save_every, on_probe=probe,
                                    probe_steps=probe_schedule(recipe), progress=progress, start=start)
-    run.train_seconds += time.time() - clock[0]
+    run.stopped = time.time()
     meta = _keep_and_save(trained, losses, recipe, run, probe, evaluate, provenance, out_dir)
     evaluation = meta["eval"]
     print(f"[{env_name} {kind}] kept the policy after {meta['steps_done']} steps: success "

@@ -158,6 +158,10 @@ class HandTaskEnv(Env):
   def obj_quat(self, d):
     return d.qpos[self._obj_qadr + 3:self._obj_qadr + 7]
 
+  def obj_angvel(self, d):
+    """The object's angular velocity (rad/s; a free joint's last 3 dofs), batched or not."""
+    return d.qvel[..., self._obj_vadr + 3:self._obj_vadr + 6]
+
   def gripper_qpos(self, d):
     return d.qpos[self._finger_adr]
 
