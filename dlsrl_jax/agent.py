@@ -291,17 +291,28 @@ class Latents:
     """One draw of the dual latent for a batch.
 
     z: (B, H, d_a) noise latent (learned or prior); u: (B, d_u) or None;
-    logp_z / logp_u: (B,) log densities of the learned branches (0 when not learned).
+    logp_z / logp_u: (B,) log densities of the learned branches (0 when not learned);
+    logp_z is the density of z itself, in [-m, m]^(H x d_a).
+    z_log_scale: (B,) dim(z) log m for a learned z (0 otherwise): log pi(z / m) = logp_z + z_log_scale.
     """
 
     z: jax.Array
     u: jax.Array | None
     logp_z: jax.Array
     logp_u: jax.Array
+    z_log_scale: jax.Array
 
     def entropy_logp(self, spec: AgentSpec) -> jax.Array:
-        """log pi of the branch carrying the entropy term (z; u for dlsrl_rep)."""
-        return self.logp_z if spec.learns_z else self.logp_u
+        """log pi of the branch carrying the entropy term (z; u for dlsrl_rep), in [-1, 1] units.
+
+        z's density is taken of z / m, the latent DSRL's SAC acts in ([-1, 1]; its action
+        magnitude rescales outside the policy). The density of z itself is lower by
+        dim(z) log m (25.7 nats at m = 2.5, dim 28), a constant that leaves the actor's and
+        alpha's gradients alone but, in the soft TD target, adds alpha dim(z) log m to every
+        chunk's value: a living bonus that, with success ending the episode, pays the agent
+        for not succeeding (the gpu-scale Can collapse, docs/RESULTS.md).
+        """
+        return self.logp_z + self.z_log_scale if spec.learns_z else self.logp_u
 
     def regulariser(self, spec: AgentSpec) -> jax.Array:
         """The per-sample term alpha multiplies (SAC's log pi; Eq. 10 and the TD target).
@@ -335,20 +346,22 @@ def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, ke
         pos = 2 * spec.z_size
         z, logp_z = _squashed_gaussian(k_z, mean, log_std, hp.noise_magnitude, deterministic)
         z = z.reshape((b,) + spec.z_shape)
+        z_log_scale = jnp.full((b,), spec.z_size * jnp.log(hp.noise_magnitude))
     else:
         z, logp_z = jax.random.normal(k_prior, (b,) + spec.z_shape), zero
+        z_log_scale = zero
     if spec.learns_u:
         mean, log_std = out[:, pos:pos + spec.u_dim], out[:, pos + spec.u_dim:pos + 2 * spec.u_dim]
         u, logp_u = _squashed_gaussian(k_u, mean, log_std, jnp.float32(1.0), deterministic)
     else:
         u, logp_u = None, zero
-    return Latents(z=z, u=u, logp_z=logp_z, logp_u=logp_u)
+    return Latents(z=z, u=u, logp_z=logp_z, logp_u=logp_u, z_log_scale=z_log_scale)
 
 
 def prior_latents(spec: AgentSpec, batch: int, key) -> Latents:
     """The base policy's latent: z ~ N(0, I), no u (initial random rollouts, base eval)."""
     zero = jnp.zeros((batch,), jnp.float32)
-    return Latents(z=jax.random.normal(key, (batch,) + spec.z_shape), u=None, logp_z=zero, logp_u=zero)
+    return Latents(z=jax.random.normal(key, (batch,) + spec.z_shape), u=None, logp_z=zero, logp_u=zero, z_log_scale=zero)
 
 
 def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
@@ -544,7 +557,7 @@ def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs:
             u_hat = lat.u
             f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
     zero = jnp.zeros((b,))
-    return Latents(z=z_hat, u=u_hat, logp_z=zero, logp_u=zero), f_hat
+    return Latents(z=z_hat, u=u_hat, logp_z=zero, logp_u=zero, z_log_scale=zero), f_hat
 
 
 def distillation_loss_from(spec: AgentSpec, q_lat_params, q_act_params, obs: jax.Array, lat: Latents,
@@ -577,7 +590,8 @@ def joint_decode(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams
     n = obs_a.shape[0]
     cat = lambda x, y: None if x is None else jnp.concatenate([x, y], axis=0)  # noqa: E731
     lat = Latents(z=cat(lat_a.z, lat_b.z), u=cat(lat_a.u, lat_b.u), logp_z=cat(lat_a.logp_z, lat_b.logp_z),
-                  logp_u=cat(lat_a.logp_u, lat_b.logp_u))
+                  logp_u=cat(lat_a.logp_u, lat_b.logp_u),
+                  z_log_scale=cat(lat_a.z_log_scale, lat_b.z_log_scale))
     actions = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(mapper_params), hp,
                                jnp.concatenate([obs_a, obs_b], axis=0), lat, inject_mask)
     return actions[:n], actions[n:]
@@ -599,25 +613,13 @@ def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: H
     return jnp.mean(alpha * reg - q), (reg, lat.entropy_logp(spec))
 
 
-def effective_target_entropy(spec: AgentSpec, hp: Hparams) -> jax.Array:
-    """The target entropy of the latent as measured in its [-1, 1]-normalised units.
-
-    `target_entropy` (DSRL: 0) is meant for a latent bounded to [-1, 1]; scaling z
-    by the noise magnitude m adds dim(z) log m to any entropy, so the target moves
-    with it (z only; u is always in [-1, 1]).
-    """
-    if spec.learns_z:
-        return hp.target_entropy + spec.z_size * jnp.log(hp.noise_magnitude)
-    return hp.target_entropy
-
-
 def regulariser_target(spec: AgentSpec, hp: Hparams) -> jax.Array:
     """What alpha steers the regulariser to, in alpha_loss's convention (logp + target).
 
-    entropy: the effective target entropy; prior_kl: -target_kl (alpha rises while
-    the KL estimate exceeds target_kl).
+    entropy: target_entropy (DSRL: 0), in the [-1, 1] units of entropy_logp; prior_kl:
+    -target_kl (alpha rises while the KL estimate exceeds target_kl).
     """
-    return -hp.target_kl if spec.prior_kl else effective_target_entropy(spec, hp)
+    return -hp.target_kl if spec.prior_kl else hp.target_entropy
 
 
 def alpha_loss(log_alpha, logp: jax.Array, target_entropy) -> jax.Array:

@@ -264,8 +264,10 @@ def test_prior_kl_regulariser(policy):
                                rtol=1e-5, atol=1e-4)
     _, (reg, logp) = A.actor_loss(spec, (params.actor, params.mapper), params.q_lat, jnp.log(0.1), hp, obs, key)
     np.testing.assert_allclose(np.asarray(reg), np.asarray(lat.regulariser(spec)), rtol=1e-6)
-    # the fresh actor is close to the prior: the KL estimate is small (28 dims), unlike log pi
-    assert abs(float(jnp.mean(reg))) < 3.0 and float(-jnp.mean(logp)) > 30.0
+    # the fresh actor is close to the prior: the KL estimate is small (28 dims), unlike log pi(z)
+    assert abs(float(jnp.mean(reg))) < 3.0 and float(-jnp.mean(lat.logp_z)) > 30.0
+    # the entropy it reports is of z / m, DSRL's [-1, 1] units, whatever the regulariser
+    np.testing.assert_allclose(np.asarray(logp), np.asarray(lat.entropy_logp(spec)), rtol=1e-6)
     # alpha rises while the KL is above target_kl and falls below it
     grad_hi = jax.grad(A.alpha_loss)(jnp.log(0.1), jnp.full((B,), 5.0), A.regulariser_target(spec, hp))
     grad_lo = jax.grad(A.alpha_loss)(jnp.log(0.1), jnp.full((B,), 1.0), A.regulariser_target(spec, hp))
@@ -337,9 +339,9 @@ def test_entropy_is_on_the_noise_branch_only(policy):
     l1, (reg, logp) = A.actor_loss(spec, am, params.q_lat, la1, _hp(), obs, key)
     l2, _ = A.actor_loss(spec, am, params.q_lat, la2, _hp(), obs, key)
     # ... d loss / d alpha is E[log pi^z] alone (Eq. 10)
-    np.testing.assert_allclose(float((l1 - l2) / 1.5), float(jnp.mean(lat.logp_z)), rtol=1e-4)
-    np.testing.assert_array_equal(np.asarray(logp), np.asarray(lat.logp_z))
-    np.testing.assert_array_equal(np.asarray(reg), np.asarray(lat.logp_z))  # paper: alpha log pi
+    np.testing.assert_allclose(float((l1 - l2) / 1.5), float(jnp.mean(lat.entropy_logp(spec))), rtol=1e-4)
+    np.testing.assert_array_equal(np.asarray(logp), np.asarray(lat.entropy_logp(spec)))
+    np.testing.assert_array_equal(np.asarray(reg), np.asarray(lat.entropy_logp(spec)))  # paper: alpha log pi
     # DLSRL-Rep learns no z: its entropy term is the u branch
     rep = _spec(policy, "dlsrl_rep")
     rep_params, _ = A.init_agent(rep, jax.random.PRNGKey(0), _hp())
@@ -354,7 +356,7 @@ def test_lambda_zero_dlsrl_actions_equal_dsrl(policy):
     mapper = _scale_mapper(params.mapper)
     obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
     lat = A.actor_latents(dl, params.actor, _hp(), obs, jax.random.PRNGKey(2))
-    dsrl_lat = A.Latents(z=lat.z, u=None, logp_z=lat.logp_z, logp_u=lat.logp_u)
+    dsrl_lat = A.Latents(z=lat.z, u=None, logp_z=lat.logp_z, logp_u=lat.logp_u, z_log_scale=lat.z_log_scale)
     a_dl0 = A.generate_actions(dl, policy, policy.params, mapper, _hp(lambda_inj=0.0), obs, lat, None)
     a_ds = A.generate_actions(ds, policy, policy.params, None, _hp(), obs, dsrl_lat, None)
     np.testing.assert_array_equal(np.asarray(a_dl0), np.asarray(a_ds))
@@ -379,10 +381,26 @@ def test_replay_ring_buffer():
         replay.add_rows(replay.init_buffer(5, row), dict(x=jnp.ones((2, 2)), r=jnp.ones((2,))))
 
 
-def test_target_entropy_is_in_normalised_latent_units(policy):
-    """DSRL's target (0) is for z in [-1, 1]; a magnitude m shifts every entropy by dim log m."""
+def test_entropy_term_is_in_normalised_latent_units(policy):
+    """DSRL's SAC acts in [-1, 1]: log pi is of z / m, so the soft TD bonus does not grow with m.
+
+    The density of z in [-m, m] is lower by dim(z) log m; left in the TD target it adds
+    alpha dim(z) log m (25.7 alpha nats at m = 2.5) to every chunk's value, a bonus for living
+    that, with success ending the episode, rewards not succeeding.
+    """
     dl, rep = _spec(policy, "dlsrl"), _spec(policy, "dlsrl_rep")
-    assert float(A.effective_target_entropy(dl, _hp(noise_magnitude=1.0, target_entropy=0.0))) == 0.0
-    np.testing.assert_allclose(float(A.effective_target_entropy(dl, _hp(noise_magnitude=2.5, target_entropy=-1.0))),
-                               -1.0 + 28 * math.log(2.5), rtol=1e-6)
-    assert float(A.effective_target_entropy(rep, _hp(noise_magnitude=2.5, target_entropy=0.0))) == 0.0
+    obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
+    for m in (1.0, 2.5):
+        hp = _hp(noise_magnitude=m, target_entropy=-1.0)
+        params, _ = A.init_agent(dl, jax.random.PRNGKey(0), hp)
+        lat = A.actor_latents(dl, params.actor, hp, obs, jax.random.PRNGKey(2))
+        np.testing.assert_allclose(np.asarray(lat.entropy_logp(dl) - lat.logp_z), 28 * math.log(m), rtol=1e-6)
+        assert float(A.regulariser_target(dl, hp)) == -1.0  # target_entropy as given, any m
+    # the untrained head at m = 2.5: x = z / m = tanh(eps / m), pre-tanh std 0.4, about 0.34 nats
+    # per dim (1.42 + log 0.4 - E[pre^2]), where the density of z itself would give about 1.26
+    ent = -float(jnp.mean(lat.entropy_logp(dl))) / 28
+    assert 0.2 < ent < 0.5
+    rep_hp = _hp(noise_magnitude=2.5)
+    rep_params, _ = A.init_agent(rep, jax.random.PRNGKey(0), rep_hp)
+    rep_lat = A.actor_latents(rep, rep_params.actor, rep_hp, obs, jax.random.PRNGKey(2))
+    assert float(jnp.max(jnp.abs(rep_lat.z_log_scale))) == 0.0  # u is always in [-1, 1]
