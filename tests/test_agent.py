@@ -396,7 +396,7 @@ def test_entropy_term_is_in_normalised_latent_units(policy):
         lat = A.actor_latents(dl, params.actor, hp, obs, jax.random.PRNGKey(2))
         np.testing.assert_allclose(np.asarray(lat.entropy_logp(dl) - lat.logp_z), 28 * math.log(m), rtol=1e-6)
         assert float(A.regulariser_target(dl, hp)) == -1.0  # target_entropy as given, any m
-    # the untrained head at m = 2.5: x = z / m = tanh(eps / m), pre-tanh std 0.4, about 0.34 nats
+    # the untrained head at m = 2.5: x = z / m = tanh(eps / m), pre-tanh std 0.4, about 0.35 nats
     # per dim (1.42 + log 0.4 - E[pre^2]), where the density of z itself would give about 1.26
     ent = -float(jnp.mean(lat.entropy_logp(dl))) / 28
     assert 0.2 < ent < 0.5
