@@ -253,11 +253,12 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
 # ----------------------------------------------------------------------------
 
 
-def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None):
+def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None, noise=None):
     """A jitted fn(params, key, noise_scale=1) -> (success (B,), episode_length (B,), peaks (B, K)).
 
     Each chunk: z ~ s N(0, I) (s = noise_scale, 1 unless the noise
-    sensitivity is measured), a = G_phi(o, z) (no injection), all H actions
+    sensitivity is measured; `noise`, an optional fn(key, shape) -> z, replaces
+    N(0, I), e.g. the noise an untrained actor draws), a = G_phi(o, z) (no injection), all H actions
     executed, then re-plan. An episode succeeds if any step's success
     predicate held before the episode ended; its length is the number of
     control steps until done (success or `max_episode_steps`). `peaks`, an
@@ -270,6 +271,7 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None):
     reset = jax.vmap(env.reset)
     step = jax.vmap(env.step)
     peaks = peaks or (lambda state: jnp.zeros((batch_size, 0)))
+    noise = noise or jax.random.normal
 
     @jax.jit
     def evaluate(params, key, noise_scale=1.0):
@@ -282,7 +284,7 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None):
 
         def chunk_step(carry, chunk_key):
             state = carry[0]
-            z = noise_scale * jax.random.normal(chunk_key, (batch_size, horizon, action_dim))
+            z = noise_scale * noise(chunk_key, (batch_size, horizon, action_dim))
             actions = policy.sample(params, state.obs, z)
 
             def env_step(carry, action):
@@ -305,11 +307,11 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None):
 
 
 def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
-                      batch_size: int = 200, progress: bool = True):
+                      batch_size: int = 200, progress: bool = True, noise=None):
     """fn(params, seed, noise_scale=1) -> {success_rate, mean_episode_length, ...} over `num_episodes`.
 
     Compiled once (params are an argument), so probes during training and the
-    final evaluation reuse the same program.
+    final evaluation reuse the same program. `noise`: make_evaluator's.
     """
     import envs  # late: MJX is heavy
 
@@ -321,7 +323,7 @@ def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
                          f"expects {policy.obs_dim}.")
     batch_size = max(1, min(batch_size, num_episodes))
     num_batches = math.ceil(num_episodes / batch_size)
-    evaluate = make_evaluator(policy, env, batch_size)
+    evaluate = make_evaluator(policy, env, batch_size, noise=noise)
 
     def run(params, seed: int, noise_scale: float = 1.0) -> dict:
         keys = jax.random.split(jax.random.PRNGKey(seed), num_batches)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -138,6 +139,32 @@ def test_evaluator_peaks_are_taken_over_each_episodes_own_steps_only():
     no_peaks = pretrain.make_evaluator(policy, env, batch_size=8)(policy.params, jax.random.PRNGKey(3))
     assert no_peaks[2].shape == (8, 0)
     np.testing.assert_array_equal(no_peaks[0], success)
+
+
+def test_evaluator_noise_replaces_the_gaussian_and_is_scaled():
+    """`noise` draws z instead of N(0, I): zero noise is the noise_scale = 0 evaluation, bit for bit,
+    and the benchmark's tanh:M noise is M tanh(eps / M) of the same draws."""
+    from test_loop_toyenv import shared_env, shared_policy
+
+    sys.path.insert(0, "benchmarks")
+    import noise_sensitivity as ns
+
+    env, policy = shared_env(), shared_policy()
+    key = jax.random.PRNGKey(3)
+    zero = pretrain.make_evaluator(policy, env, batch_size=8, noise=lambda k, shape: jnp.zeros(shape))
+    gaussian = pretrain.make_evaluator(policy, env, batch_size=8)
+    for a, b in zip(zero(policy.params, key), gaussian(policy.params, key, 0.0)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    eps = jax.random.normal(key, (4, 7))
+    np.testing.assert_allclose(np.asarray(ns.noise_sampler("tanh", 2.5)(key, (4, 7))),
+                               np.asarray(2.5 * jnp.tanh(eps / 2.5)), rtol=1e-6)
+    u = ns.noise_sampler("uniform", 1.0)(key, (1000,))
+    assert float(jnp.max(jnp.abs(u))) <= 1.0 and float(jnp.std(u)) > 0.5
+    assert ns.noise_sampler("normal", None) is None
+    assert ns.parse_noise("tanh:2.5") == ("tanh", 2.5)
+    for bad in ("tanh", "uniform:0", "laplace:1", "normal:2"):
+        with pytest.raises(ValueError, match="normal, tanh:M or uniform:M"):
+            ns.parse_noise(bad)
 
 
 def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninterrupted_run(tmp_path):
