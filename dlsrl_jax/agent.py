@@ -361,7 +361,8 @@ def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, ke
 def prior_latents(spec: AgentSpec, batch: int, key) -> Latents:
     """The base policy's latent: z ~ N(0, I), no u (initial random rollouts, base eval)."""
     zero = jnp.zeros((batch,), jnp.float32)
-    return Latents(z=jax.random.normal(key, (batch,) + spec.z_shape), u=None, logp_z=zero, logp_u=zero, z_log_scale=zero)
+    return Latents(z=jax.random.normal(key, (batch,) + spec.z_shape), u=None, logp_z=zero, logp_u=zero,
+                   z_log_scale=zero)
 
 
 def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
