@@ -73,12 +73,21 @@ def parse_noise(text: str) -> tuple[str, float | None]:
 
 
 def noise_sampler(kind: str, bound: float | None):
-    """fn(key, shape) -> z for pretrain.make_evaluator (None: its N(0, I))."""
+    """fn(key, shape) -> z for pretrain.make_evaluator (None: its N(0, I)).
+
+    tanh:M draws through the actor's own squashed Gaussian with a zero head output, so it is the
+    untrained actor's noise by construction, not a copy of its formula.
+    """
     import jax
     import jax.numpy as jnp
 
+    from dlsrl_jax import agent
+
     if kind == "tanh":
-        return lambda key, shape: bound * jnp.tanh(jax.random.normal(key, shape) / bound)
+        def untrained_actor(key, shape):
+            zero = jnp.zeros(shape)
+            return agent._squashed_gaussian(key, zero, zero, jnp.float32(bound), False)[0]
+        return untrained_actor
     if kind == "uniform":
         return lambda key, shape: jax.random.uniform(key, shape, minval=-bound, maxval=bound)
     return None
