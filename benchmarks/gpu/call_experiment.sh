@@ -10,13 +10,16 @@
 # they hold the replay buffers). A fresh machine starts the experiment from the beginning.
 #   EXP=fig4 ENVS=can_mjx METHODS=base,dlsrl,dsrl bash benchmarks/gpu/call_experiment.sh
 #   EXP=fig6 | EXP=fig7 ENVS=can_mjx | EXP=table1 ENVS=can_mjx      (docs/gpu.md lists the owed ones)
+# SCALE=cpu runs the cpu scale's experiment on the card instead (same runs, episodes and budget as
+# the 2-core CPU's results/<EXP>-cpu, so their numbers compare; in gpu_runs/$EXP-cpu).
 # AGENTS sets --agents-per-program (default: the gpu scale's 20; fewer agents reach their first
 # checkpoint sooner, which matters when the machine may be taken back).
 source benchmarks/gpu/setup.sh || exit 1
 : "${EXP:?set EXP to one of fig4, fig6, fig7, table1}"
 T=${TRAIN_TIMEOUT:-540}
-DIR=gpu_runs/$EXP-gpu
-ARGS=(--scale=gpu --out=$DIR --no-progress)
+SCALE=${SCALE:-gpu}
+DIR=gpu_runs/$EXP-$SCALE
+ARGS=(--scale=$SCALE --out=$DIR --no-progress)
 for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
 [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
 [ -n "${AGENTS:-}" ] && ARGS+=(--agents-per-program=$AGENTS)
@@ -26,6 +29,6 @@ timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.
 echo "experiment command exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
 grep -v -i warp $OUT/experiment.log | tail -n 20
 python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | grep -v -i warp | tail -n 30
-tar -cf $OUT/experiment.tar --exclude=checkpoints -C gpu_runs $EXP-gpu
+tar -cf $OUT/experiment.tar --exclude=checkpoints -C gpu_runs $EXP-$SCALE
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
 ls -la $OUT
