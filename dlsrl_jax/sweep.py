@@ -192,8 +192,9 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     states, done_intervals, best, time_offset, rows = _initial_state(programs, agents, hp, latest, resumed)
     states, hp, gen_params, episodes = place_arguments(placement, states, hp, policy.params, episodes)
     if not resumed:
-        rows = _write_base_rows(cfg, agents, programs.evaluate_base(states, hp, gen_params, episodes),
-                                time.time() - start)
+        # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
+        base_eval = jax.block_until_ready(programs.evaluate_base(states, hp, gen_params, episodes))
+        rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
     bar = tqdm(total=n_intervals * steps_per_interval, initial=done_intervals * steps_per_interval,
                unit="step", disable=not progress, dynamic_ncols=True,
                desc=f"{cfg.algo} {cfg.env} x{len(agents)}")
