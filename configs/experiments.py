@@ -113,9 +113,14 @@ class Scale:
     agents_per_program: int  # seed groups hold this many agents (seeds x sweep values), at least one seed
     overrides: tuple[tuple[str, object], ...]  # TrainConfig fields set for every run
     budget_fractions: tuple[float, ...]  # success is reported at these fractions of the run's steps
-    # one agent's env steps per second (training + evaluations), for the plan's time estimate;
-    # measured or estimated on the 2-core CPU otherwise idle (docs/RESULTS.md); {} = unknown
+    # env steps per second of one program, all its agents together (training + evaluations), for
+    # the plan's time estimate: on the 2-core CPU a program's cost grows with its agents (Can's base
+    # evaluation took 2,880 s for 3 agents, about 3 x one agent's); measured or estimated on the
+    # 2-core CPU (docs/RESULTS.md); () = unknown
     reference_steps_per_second: tuple[tuple[str, float], ...] = ()
+    # seconds of one agent's evaluation (reporting + selection episodes, compilation included): what
+    # a base run costs per agent (it trains nothing); () = unknown
+    reference_eval_seconds: tuple[tuple[str, float], ...] = ()
     cpu_sized: bool = False  # runs the experiments' cpu_envs by default instead of the paper's tasks
 
 
@@ -127,12 +132,16 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
           overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
                      ("selection_episodes", 50)),
           budget_fractions=(0.25, 0.5, 1.0),
-          # Lift: measured on the rebuilt envs (fig4's dlsrl, 3 agents, 20k env steps per agent and
-          # one evaluation in 1,472 s); Can: measured (fig4's dsrl and dlsrl seed 0, one-agent
+          # Lift: measured on the rebuilt envs (fig4's dlsrl, a 3-agent program, 3 x 20k env steps
+          # and one evaluation in 1,472 s); Can: measured (fig4's dsrl and dlsrl seed 0, one-agent
           # programs side by side, 80k env steps and five evaluations in about 4,500 s each);
           # Square: an estimate, Can's rate x 84 / 154 (the two envs' control steps/s at batch 64,
           # docs/envs.md "Throughput"), rounded up since the learner's cost is the same on both.
-          reference_steps_per_second=(("lift_mjx", 14.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
+          reference_steps_per_second=(("lift_mjx", 40.8), ("can_mjx", 17.7), ("square_mjx", 10.0)),
+          # Lift: fig4's base run, 3 agents in 968 s; Can: fig6's base run, 3 agents in about 2,880 s
+          # beside another process (file times; its recorded wall time predates the fix that waits
+          # for the evaluation); Square: Can's x 154 / 84, an estimate.
+          reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),
           cpu_sized=True),
     Scale("smoke", "cpu", seeds=1, agents_per_program=4,
           overrides=(("steps", 256), ("eval_every", 128), ("eval_episodes", 4), ("selection_episodes", 4),

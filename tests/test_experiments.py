@@ -47,11 +47,18 @@ def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
     ok, missing = plan_lib.available_methods(exp_cfg.EXPERIMENTS["fig4"])
     assert ok == ["base", "dsrl", "dlsrl", "jsrl", "dppo"] and missing == []  # train.py has them all
     assert all(r.config.eval_seed == 0 and r.config.checkpoints for r in fig7)
-    # the time left: each program's agents train together, the programs one after another
+    # the time left: every agent's env steps at the program rate, plus one evaluation per base agent
     lift_rate = dict(exp_cfg.SCALES["cpu"].reference_steps_per_second)["lift_mjx"]
-    assert runner.expected_seconds(fig7, exp_cfg.SCALES["cpu"]) == pytest.approx(3 * 80_000 / lift_rate)
+    lift_eval = dict(exp_cfg.SCALES["cpu"].reference_eval_seconds)["lift_mjx"]
+    cpu = exp_cfg.SCALES["cpu"]
+    assert runner.expected_seconds(fig7, cpu) == pytest.approx(3 * lift_eval + 3 * 4 * 80_000 / lift_rate)
     _fake_run(fig7[1], done=True)
-    assert runner.expected_seconds(fig7, exp_cfg.SCALES["cpu"]) == pytest.approx(2 * 80_000 / lift_rate)
+    assert runner.expected_seconds(fig7, cpu) == pytest.approx(3 * lift_eval + 2 * 4 * 80_000 / lift_rate)
+    no_eval_times = dataclasses.replace(cpu, reference_eval_seconds=())
+    assert runner.expected_seconds(fig7, no_eval_times) is None  # a base run left, of unknown cost
+    _fake_run(fig7[0], done=True)  # a finished base run costs nothing more
+    assert runner.expected_seconds(fig7, cpu) == pytest.approx(2 * 4 * 80_000 / lift_rate)
+    assert runner.expected_seconds(fig7, no_eval_times) == pytest.approx(2 * 4 * 80_000 / lift_rate)
 
 
 def test_plans_keep_the_seed_groups_already_on_disk(tmp_path):

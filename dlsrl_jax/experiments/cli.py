@@ -143,8 +143,10 @@ def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
     expected = runner.expected_seconds(plan, setup.scale)
     if expected is not None:
         rates = ", ".join(f"{k} {v:g}" for k, v in setup.scale.reference_steps_per_second)
+        evals = ", ".join(f"{k} {v:g}" for k, v in setup.scale.reference_eval_seconds)
         lines.append(f"  expected: about {runner.format_hours(expected)} left at the {setup.scale.name} scale's "
-                     f"reference rates (env steps/s per agent: {rates}); the bar shows the measured rate")
+                     f"reference rates (env steps/s of a program, all its agents together: {rates}; "
+                     f"s per agent of a base run's evaluation: {evals}); the bar shows the measured rate")
     return "\n".join(lines)
 
 

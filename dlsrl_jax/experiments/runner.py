@@ -49,16 +49,24 @@ def default_loaders() -> Loaders:
 
 
 def expected_seconds(plan: list[PlannedRun], scale: exp_cfg.Scale) -> float | None:
-    """Time left at the scale's reference rates (one agent's env steps/s per task); None if unknown.
+    """Time left at the scale's reference rates and evaluation times; None if either is unknown.
 
-    A program's agents train together, each at the reference rate, so a run takes its env steps
-    per agent over that rate; the programs run one after another.
+    A training run takes its env steps left (all its agents') over the task's program rate; a base
+    run that is not done, one evaluation per agent; the runs go one after another.
     """
-    rates = dict(scale.reference_steps_per_second)
-    left = [(r.env, (r.work - plan_lib.work_done(r)) / max(1, r.num_agents)) for r in plan if r.work]
-    if not rates or any(env not in rates for env, w in left if w > 0):
-        return None
-    return sum(w / rates[env] for env, w in left)
+    rates, evals = dict(scale.reference_steps_per_second), dict(scale.reference_eval_seconds)
+    total = 0.0
+    for r in plan:
+        if r.work:
+            left = r.work - plan_lib.work_done(r)
+            if left > 0 and r.env not in rates:
+                return None
+            total += max(0, left) / rates.get(r.env, 1.0)
+        elif plan_lib.run_status(r) != "done":
+            if r.env not in evals:
+                return None
+            total += r.num_agents * evals[r.env]
+    return total
 
 
 class Progress:
