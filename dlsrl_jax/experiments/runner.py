@@ -59,9 +59,11 @@ def expected_seconds(plan: list[PlannedRun], scale: exp_cfg.Scale) -> float | No
     for r in plan:
         if r.work:
             left = r.work - plan_lib.work_done(r)
-            if left > 0 and r.env not in rates:
+            if left <= 0:
+                continue
+            if r.env not in rates:
                 return None
-            total += max(0, left) / rates.get(r.env, 1.0)
+            total += left / rates[r.env]
         elif plan_lib.run_status(r) != "done":
             if r.env not in evals:
                 return None
