@@ -11,6 +11,7 @@ episodes with a 95 % bootstrap band per task.
 from __future__ import annotations
 
 import pathlib
+import textwrap
 
 import matplotlib
 
@@ -100,8 +101,8 @@ def plot_experiment(panels: list[dict], path: str | pathlib.Path, title: str = "
         if panel["base"] is not None:
             ax.axhline(100 * panel["base"], ls="--", color="gray", label="base policy")
         _finish(ax, panel["title"])
-    if title:
-        fig.suptitle(title)
+    if title:  # wrapped to the figure's width, so a one-panel figure keeps its whole title
+        fig.suptitle(textwrap.fill(title, width=int(9 * fig.get_figwidth()), break_on_hyphens=False))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -224,3 +224,21 @@ def test_smoke_scale_on_lift(tmp_path):
     arms = {a["label"]: a for a in summary["arms"]}
     assert set(arms) == {"base", "dlsrl"} and arms["dlsrl"]["steps"] == [0.0, 128.0, 256.0]
     assert np.isfinite(arms["dlsrl"]["auc"]["value"]) and (out / "fig4.png").exists()
+
+
+def test_figure_title_fits_a_one_panel_figure(tmp_path, monkeypatch):
+    """fig6's one-panel figure once cut its title at both edges; the title now wraps inside the figure."""
+    import matplotlib.pyplot as plt
+    from dlsrl_jax import report
+
+    figures = []
+    monkeypatch.setattr(plt, "close", figures.append)  # keep the figure to measure it
+    title = "Fig. 6: representation modulation alone (DLSRL-Rep) on Can (cpu scale)"
+    panel = dict(title="can_mjx", base=0.2, curves=[dict(label="dlsrl_rep", steps=[0, 1], mean=[0.2, 0.1],
+                                                         low=[0.1, 0.0], high=[0.3, 0.2], seeds=3)])
+    report.plot_experiment([panel], tmp_path / "fig.png", title=title)
+    fig, = figures
+    box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
+    assert 0 <= box.x0 and box.x1 <= fig.bbox.width and box.y1 <= fig.bbox.height
+    assert fig._suptitle.get_text().replace("\n", " ") == title  # wrapped at spaces, nothing dropped
+    plt.close(fig)
