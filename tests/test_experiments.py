@@ -241,4 +241,5 @@ def test_figure_title_fits_a_one_panel_figure(tmp_path, monkeypatch):
     box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
     assert 0 <= box.x0 and box.x1 <= fig.bbox.width and box.y1 <= fig.bbox.height
     assert fig._suptitle.get_text().replace("\n", " ") == title  # wrapped at spaces, nothing dropped
+    monkeypatch.undo()
     plt.close(fig)
