@@ -82,6 +82,10 @@ def plot_sweep(groups: dict[str, list[list[dict]]], path: str | pathlib.Path,
     return path
 
 
+# Characters of the default title font that fit one inch of figure width, with a margin.
+_TITLE_CHARS_PER_INCH = 9
+
+
 def plot_experiment(panels: list[dict], path: str | pathlib.Path, title: str = "") -> pathlib.Path:
     """An experiment's figure, drawn like the paper's: one panel per task, per arm the mean success
     over seeds and episodes with its 95 % interval as a band, the frozen base policy dashed.
@@ -102,7 +106,8 @@ def plot_experiment(panels: list[dict], path: str | pathlib.Path, title: str = "
             ax.axhline(100 * panel["base"], ls="--", color="gray", label="base policy")
         _finish(ax, panel["title"])
     if title:  # wrapped to the figure's width, so a one-panel figure keeps its whole title
-        fig.suptitle(textwrap.fill(title, width=int(9 * fig.get_figwidth()), break_on_hyphens=False))
+        width = int(_TITLE_CHARS_PER_INCH * fig.get_figwidth())
+        fig.suptitle(textwrap.fill(title, width=width, break_on_hyphens=False))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
