@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
+from dlsrl_jax import provenance
 from envs import experts
 
 
@@ -98,23 +99,11 @@ def collect(env_name: str, episodes: int, quality: str = "clean", seed: int = 0,
     bar.update(min(chunk, episodes - start))
   bar.close()
   metadata = dict(env=env_name, quality=quality, episodes=episodes, seed=seed,
-                  versions=_versions(), obs_dim=env.observation_size,
+                  versions=provenance.package_versions(), obs_dim=env.observation_size,
                   max_episode_steps=env.max_episode_steps, control_dt=env.control_dt)
   return dict(observations=np.concatenate(obs_list), actions=np.concatenate(act_list),
               episode_ends=np.asarray(ends, np.int64),
               episode_success=np.asarray(success, bool), metadata=json.dumps(metadata))
-
-
-def _versions() -> dict:
-  import mujoco
-  out = {"jax": jax.__version__, "mujoco": mujoco.__version__}
-  try:
-    from importlib.metadata import version
-    out["mujoco-mjx"] = version("mujoco-mjx")
-    out["dlsrl-jax"] = version("dlsrl-jax")
-  except Exception:  # pragma: no cover - metadata missing in odd installs
-    pass
-  return out
 
 
 def save(path: str, data: dict) -> None:

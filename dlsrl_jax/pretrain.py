@@ -39,6 +39,7 @@ from tqdm.auto import tqdm
 
 from configs.pretrain import SMOKE_OVERRIDES, PretrainRecipe, recipe_for
 from dlsrl_jax import io as io_lib
+from dlsrl_jax import provenance
 from dlsrl_jax.generator import normalizer
 from dlsrl_jax.generator.checkpoint import ENV_NAMES, POLICIES_DIR, policy_dir, save_policy
 from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, init_policy
@@ -410,7 +411,7 @@ def _provenance(env_name: str, kind: str, recipe: PretrainRecipe, data_path: pat
                  "successful_episodes": int(np.sum(demos["episode_success"])),
                  "dropped_nonfinite_episodes": np.flatnonzero(~finite).tolist(),
                  "training_pairs": int(training_pairs), "metadata": data_meta},
-        "versions": {"jax": jax.__version__, "backend": jax.default_backend()},
+        "versions": {**provenance.package_versions(), "backend": jax.default_backend()},
         "command": command,
         "max_train_seconds": max_train_seconds,
     }

@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import pathlib
+import sys
 import time
 from typing import Any, Callable
 
@@ -34,6 +35,7 @@ from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax import generator
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
+from dlsrl_jax import provenance
 from dlsrl_jax import report as report_lib
 
 
@@ -188,7 +190,7 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     latest = out_dir / "checkpoints" / "latest"
     start = time.time()
     resumed = _check_run_folder(cfg, agents, out_dir, latest)
-    _write_run_configs(cfg, agents, out_dir, policy)
+    _write_run_configs(cfg, agents, out_dir, policy, _versions_record(out_dir, resumed))
     states, done_intervals, best, time_offset, rows = _initial_state(programs, agents, hp, latest, resumed)
     states, hp, gen_params, episodes = place_arguments(placement, states, hp, policy.params, episodes)
     if not resumed:
@@ -303,15 +305,37 @@ def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib
     return resumed
 
 
-def _write_run_configs(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, policy) -> None:
-    """config.json at the run root (config, identity, agents, generator, devices) and per agent."""
+def _versions_record(out_dir: pathlib.Path, resumed: bool) -> list[dict[str, str]]:
+    """The package versions and host CPU of each invocation that wrote this run, oldest first
+    (dlsrl_jax/provenance.py).
+
+    A resume keeps the earlier records and says when the versions changed under the
+    run: its later numbers are then not bitwise those of an uninterrupted run.
+    """
+    now = provenance.record()
+    earlier = io_lib.read_json(out_dir / "config.json").get("versions", []) if resumed else []
+    if not earlier:
+        return [now]
+    changes = provenance.version_changes(earlier[-1], now)
+    if not changes:
+        return earlier
+    print(f"warning: {out_dir} was started on other package versions or CPU ({', '.join(changes)}); "
+          "from here on its numbers are not bitwise those of an uninterrupted run", file=sys.stderr)
+    return earlier + [now]
+
+
+def _write_run_configs(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, policy,
+                       versions: list[dict[str, str]]) -> None:
+    """config.json at the run root (config, identity, agents, generator, devices, package
+    versions) and per agent."""
     io_lib.write_json(out_dir / "config.json", {
         "config": cfg.to_json(), "identity": config_identity(cfg), "agents": [
             {"name": a.name, "seed": a.seed, "setting": a.setting, "dir": str(a.directory)}
             for a in agents],
         "generator": {"kind": policy.kind, "num_sample_steps": policy.num_sample_steps,
                       "metadata": getattr(policy, "metadata", {})},
-        "devices": [str(d) for d in jax.devices()], "backend": jax.default_backend()})
+        "devices": [str(d) for d in jax.devices()], "backend": jax.default_backend(),
+        "versions": versions})
     for a in agents:
         if a.directory != out_dir:
             io_lib.write_json(a.directory / "config.json", {

@@ -13,6 +13,7 @@ import pytest
 from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
+from dlsrl_jax import provenance
 from dlsrl_jax import sweep
 from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
@@ -53,6 +54,9 @@ def test_run_writes_its_outputs(first_run):
     assert np.isfinite(rows[-1]["critic_loss"]) and rows[-1]["critic_loss"] > 0
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["config"]["algo"] == "dlsrl" and cfg["config"]["num_envs"] == 4
+    # the package versions and host that made these numbers (one invocation: one record)
+    assert cfg["versions"] == [provenance.record()]
+    assert cfg["versions"][0]["jax"] == jax.__version__ and cfg["versions"][0]["cpu"]
     assert (out / "success.png").stat().st_size > 1000
     assert io_lib.checkpoint_exists(out / "checkpoints" / "latest")
     assert io_lib.checkpoint_exists(out / "checkpoints" / "best")
