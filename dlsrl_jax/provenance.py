@@ -1,13 +1,14 @@
-"""Which software made a result: the installed versions that decide its numbers.
+"""Which software and host made a result: what decides its numbers bit for bit.
 
-A result is bitwise reproducible only on the same versions. MJX's physics in
-particular is not bitwise stable across releases: Lift's base-policy rows on
-the same 300 seeded episodes read 72 / 77 / 71 % under mujoco 4.0.1 /
-mujoco-mjx 3.17.0 and 69 / 73 / 68 % under 4.1.0 / 4.1.0 (docs/RESULTS.md,
-"Which software made which run"), and the same versions on another session's
-machine gave 72 / 77 / 71 % once, so the host CPU (XLA:CPU compiles for its
-instruction set) is part of the record too. Every run folder records both
-beside its config, and a resumed run says when they changed under it.
+A result is bitwise reproducible only on the same package versions and host.
+MJX's contact dynamics in particular carry a rounding difference into a grasp
+that holds or slips a few steps later: on one host, Lift's base-policy rows on
+the same 300 seeded episodes read 69 / 69 / 71 % under mujoco 4.0.1 /
+mujoco-mjx 3.17.0 and 69 / 73 / 68 % under 4.1.0 / 4.1.0, and the same code
+and mujoco 4.0.1 had given 72 / 77 / 71 % on an earlier session's machine
+(docs/RESULTS.md, "Which software made which run"; XLA:CPU compiles for the
+host's instruction set). So every run folder records the versions, the CPU and
+the device kind beside its config, and a resumed run says when they changed.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from __future__ import annotations
 import pathlib
 import platform
 from importlib import metadata
+
+import jax
 
 # the distributions whose versions change what a run computes (physics, compiler, networks, optimiser)
 PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "numpy", "dlsrl-jax")
@@ -35,7 +38,7 @@ def package_versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
 
 
 def version_changes(before: dict[str, str], now: dict[str, str]) -> list[str]:
-    """'name a -> b' for every package whose version differs between two records."""
+    """'name a -> b' for every entry (package, cpu, ...) that differs between two records."""
     return [f"{name} {before.get(name, NOT_INSTALLED)} -> {now.get(name, NOT_INSTALLED)}"
             for name in sorted(set(before) | set(now))
             if before.get(name, NOT_INSTALLED) != now.get(name, NOT_INSTALLED)]
@@ -59,6 +62,4 @@ def host_cpu(cpuinfo: str | None = None) -> dict[str, str]:
 def record() -> dict[str, str]:
     """What a run folder's config.json keeps under 'versions': package versions, host CPU and
     the kind of device the programs run on (a GPU's name; 'cpu')."""
-    import jax  # here, so that reading versions does not start a backend
-
     return {**package_versions(), **host_cpu(), "device_kind": jax.devices()[0].device_kind}
