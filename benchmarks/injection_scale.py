@@ -79,6 +79,7 @@ def noisy_inputs(policy, chunk, key):
 
 def hidden_state_rms(policy, obs, z, key) -> list[float]:
     """Per block: RMS over d_h of the action tokens' hidden states, mean over tokens, obs, steps."""
+    import jax
     import jax.numpy as jnp
     import numpy as np
 
@@ -86,13 +87,16 @@ def hidden_state_rms(policy, obs, z, key) -> list[float]:
 
     params, cfg = policy.params, policy.config.net
     obs_n = normalizer.normalize_obs(params["normalizer"], obs)
-    chunk = policy.sample_normalized(params, obs, z)
-    per_step = []
-    for x_t, time in noisy_inputs(policy, chunk, key):
+
+    @jax.jit  # one compile for every step: x_t and time keep their shapes
+    def block_rms(x_t, time):
         _, blocks = transformer.transformer_hidden_states(params["net"], cfg, obs_n, x_t, time,
                                                           return_all=True)
         action = blocks[:, :, transformer.NUM_CONTEXT_TOKENS:]  # (L, B, N_a, d_h)
-        per_step.append(jnp.sqrt(jnp.mean(jnp.square(action), axis=-1)).mean(axis=(1, 2)))
+        return jnp.sqrt(jnp.mean(jnp.square(action), axis=-1)).mean(axis=(1, 2))
+
+    chunk = jax.jit(policy.sample_normalized)(params, obs, z)
+    per_step = [block_rms(x_t, time) for x_t, time in noisy_inputs(policy, chunk, key)]
     return np.asarray(jnp.stack(per_step).mean(axis=0)).tolist()
 
 
