@@ -33,11 +33,16 @@ PLAN_HORIZON = 4
 
 @dataclasses.dataclass(frozen=True)
 class Method:
-    """A train.py algorithm with fixed settings; `sweep` makes one arm per grid value."""
+    """A train.py algorithm with fixed settings; `sweep` makes one arm per grid value.
+
+    `settings` are TrainConfig fields set on top of the scale (its preset and
+    overrides): how the departures study reverts one CPU-preset value at a time.
+    """
 
     name: str
     algo: str
     sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    settings: tuple[tuple[str, object], ...] = ()
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
@@ -49,7 +54,18 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("dppo", "dppo"),
     # Fig. 7's injection strengths as one sweep (lambda_inj = 0 decodes DSRL's actions)
     Method("dlsrl_lambda", "dlsrl", sweep=(("lambda_inj", (0.0, 0.03, 0.06, 0.09)),)),
+    # The cpu preset's departures from the paper / DSRL (configs/presets.py), each reverted alone
+    # to the gpu preset's value (TrainConfig's defaults, REFERENCE.md s.3-4)
+    Method("dlsrl_unbounded", "dlsrl", settings=(("mapper_bound", "none"),)),
+    Method("dlsrl_entropy", "dlsrl", settings=(("latent_regulariser", "entropy"), ("target_entropy", 0.0))),
+    Method("dlsrl_no_warmup", "dlsrl", settings=(("actor_delay_updates", 0),)),
+    Method("dlsrl_tau", "dlsrl", settings=(("tau", 0.005),)),
+    Method("dlsrl_critic_lr", "dlsrl", settings=(("critic_lr", 3e-4),)),
+    Method("dlsrl_alpha_lr", "dlsrl", settings=(("alpha_lr", 3e-4),)),
 )}
+
+_DEPARTURES = ("dlsrl_unbounded", "dlsrl_entropy", "dlsrl_no_warmup", "dlsrl_tau", "dlsrl_critic_lr",
+               "dlsrl_alpha_lr")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,6 +81,13 @@ class Experiment:
     methods: tuple[str, ...]  # METHODS names; those whose algo train.py lacks are skipped
     comparisons: tuple[tuple[str, str], ...]  # (arm, reference arm) pairs, paired differences
     table: str = "curves"  # "curves": success at budgets + AUC; "lengths": Table I
+    refused_scales: tuple[str, ...] = ()  # scales it means nothing at
+    # TrainConfig fields set per scale on top of the scale's overrides: {scale: ((field, value), ...)}
+    scale_overrides: tuple[tuple[str, tuple[tuple[str, object], ...]], ...] = ()
+
+    def overrides_at(self, scale: "Scale") -> dict[str, object]:
+        """The scale's overrides, then this experiment's for that scale."""
+        return {**dict(scale.overrides), **dict(dict(self.scale_overrides).get(scale.name, ()))}
 
     def default_envs(self, scale: "Scale") -> tuple[str, ...]:
         """The tasks run when --env is not given: the paper's, or fewer at a CPU-sized scale."""
@@ -100,6 +123,16 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
         "in the paper; here the robomimic ports' flow policies)",
         envs=("lift_mjx", "can_mjx", "square_mjx"), cpu_envs=("lift_mjx", "can_mjx"), generator="flow",
         methods=("base", "dsrl", "dlsrl"), comparisons=(("dlsrl", "dsrl"),), table="lengths"),
+    Experiment(
+        "departures", "Issue 10 item 4: the cpu preset's departures from the paper, reverted one at a time",
+        "not a claim of the paper: a departure of the cpu preset stays only if reverting it lowers "
+        "held-out selection success (the reporting episodes are read after that)",
+        envs=("lift_mjx",), cpu_envs=("lift_mjx",), generator="diffusion",
+        methods=("base", "dlsrl") + _DEPARTURES,
+        comparisons=tuple((arm, "dlsrl") for arm in _DEPARTURES),
+        # the departures are the cpu preset's, so the gpu scale (the paper's values) has none; 40k
+        # env steps (evaluations at 20k and 40k, where fig4's Lift arms still differ) halve the cost
+        refused_scales=("gpu",), scale_overrides=(("cpu", (("steps", 40_000),)),)),
 )}
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from configs import experiments as exp_cfg
+from configs.train import TrainConfig
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import sweep
 from dlsrl_jax.experiments import cli, outputs, runner
@@ -59,6 +60,31 @@ def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
     _fake_run(fig7[0], done=True)  # a finished base run costs nothing more
     assert runner.expected_seconds(fig7, cpu) == pytest.approx(2 * 4 * 80_000 / lift_rate)
     assert runner.expected_seconds(fig7, no_eval_times) == pytest.approx(2 * 4 * 80_000 / lift_rate)
+
+
+def test_departures_revert_one_preset_value_each(tmp_path):
+    """Each departures arm is the cpu preset with its named fields at the paper's values, nothing else."""
+    cpu = exp_cfg.SCALES["cpu"]
+    experiment = exp_cfg.EXPERIMENTS["departures"]
+    plan = {r.method: r.config for r in plan_lib.make_plan(
+        experiment, cpu, tmp_path, envs=("lift_mjx",), methods=list(experiment.methods), seeds=3, eval_seed=0)}
+    preset = plan["dlsrl"]
+    assert preset.steps == 40_000 and preset.eval_every == 20_000  # the experiment's cpu budget
+    assert (preset.mapper_bound, preset.latent_regulariser, preset.tau) == ("tanh", "prior_kl", 0.05)
+    reverted = {"dlsrl_unbounded": {"mapper_bound": "none"},
+                "dlsrl_entropy": {"latent_regulariser": "entropy"},  # DSRL's target 0 (the preset's unused one)
+                "dlsrl_no_warmup": {"actor_delay_updates": 0}, "dlsrl_tau": {"tau": 0.005},
+                "dlsrl_critic_lr": {"critic_lr": 3e-4}, "dlsrl_alpha_lr": {"alpha_lr": 3e-4}}
+    paper = TrainConfig()  # TrainConfig's defaults are the paper's / DSRL's values
+    for name, fields in reverted.items():
+        changed = {f.name: getattr(plan[name], f.name) for f in dataclasses.fields(preset)
+                   if getattr(plan[name], f.name) != getattr(preset, f.name) and f.name != "out"}
+        assert changed == fields and all(getattr(paper, k) == v for k, v in fields.items()), name
+    assert plan["dlsrl_entropy"].target_entropy == paper.target_entropy == 0.0
+    # other experiments keep the scale's budget
+    fig4 = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], cpu, tmp_path, envs=("lift_mjx",), methods=["dlsrl"],
+                              seeds=3, eval_seed=0)
+    assert fig4[0].config.steps == 80_000
 
 
 def test_plans_keep_the_seed_groups_already_on_disk(tmp_path):
@@ -204,7 +230,9 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
 
 
 def test_bad_commands_are_clear_errors(capsys):
-    for argv, message in ((["fig5"], "unknown experiment 'fig5'; allowed: ['fig4', 'fig6', 'fig7', 'table1']"),
+    for argv, message in ((["fig5"], "unknown experiment 'fig5'; allowed: ['departures', 'fig4', 'fig6', 'fig7', "
+                                       "'table1']"),
+                          (["departures", "--scale=gpu"], "departures does not run at --scale=gpu; allowed: ['cpu', 'smoke']"),
                           (["fig4", "--scale=tpu"], "unknown scale 'tpu'"),
                           (["fig4", "--seeds=0"], "--seeds=0 is out of range: allowed [1, 100]"),
                           (["fig4", "--env=kitchen"], "unknown task (--env) 'kitchen'"),

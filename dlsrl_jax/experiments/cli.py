@@ -5,6 +5,7 @@
     python -m dlsrl_jax.experiments fig6 --scale=cpu                  # DLSRL-Rep vs base on Can
     python -m dlsrl_jax.experiments fig7 --scale=cpu                  # lambda_inj 0 / 0.03 / 0.06 / 0.09
     python -m dlsrl_jax.experiments table1 --scale=cpu                # flow-matching base policies
+    python -m dlsrl_jax.experiments departures --scale=cpu            # cpu preset's departures reverted
     python -m dlsrl_jax.experiments fig4 --scale=cpu --plan           # what would run, time expected
     python -m dlsrl_jax.experiments fig4 --scale=cpu --report         # tables + figure of what exists
 
@@ -101,6 +102,10 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
     """Validate the command; ValueError naming what was wrong and what is allowed."""
     experiment = _choose(args.name, exp_cfg.EXPERIMENTS, "experiment")
     scale = _choose(args.scale, exp_cfg.SCALES, "scale")
+    if scale.name in experiment.refused_scales:
+        allowed = [s for s in exp_cfg.SCALES if s not in experiment.refused_scales]
+        raise ValueError(f"{experiment.name} does not run at --scale={scale.name}; allowed: {allowed} "
+                         f"({experiment.title})")
     _in_range("--seeds", args.seeds, 1, 100)
     _in_range("--eval-seed", args.eval_seed, 0, 2**31 - 1)
     _in_range("--agents-per-program", args.agents_per_program, 1, 4096)

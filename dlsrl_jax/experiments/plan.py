@@ -110,12 +110,12 @@ def method_groups(method_dir: pathlib.Path, seeds: int, settings: int,
     return sorted(on_disk + seed_groups(seeds, settings, agents_per_program, skip=covered))
 
 
-def run_config(env: str, method: exp_cfg.Method, generator: str, scale: exp_cfg.Scale,
+def run_config(env: str, method: exp_cfg.Method, experiment: exp_cfg.Experiment, scale: exp_cfg.Scale,
                seeds: tuple[int, ...], eval_seed: int, directory: pathlib.Path) -> TrainConfig:
     """The validated TrainConfig of one run (what train.py would resolve from its flags)."""
-    overrides = dict(scale.overrides)
+    overrides = {**experiment.overrides_at(scale), **dict(method.settings)}
     return config_lib.resolve(
-        env, scale.preset, **overrides, algo=method.algo, generator=generator, seed=seeds[0],
+        env, scale.preset, **overrides, algo=method.algo, generator=experiment.generator, seed=seeds[0],
         seeds=len(seeds), sweep=method.sweep, eval_seed=eval_seed, out=str(directory),
         checkpoints=True, resume=False)
 
@@ -139,7 +139,7 @@ def make_plan(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, out: pathlib
             for group in groups:
                 sub = "base" if method.algo == "base" else f"{name}/seeds={group[0]}-{group[-1]}"
                 directory = out / env / sub
-                cfg = run_config(env, method, experiment.generator, scale, group, eval_seed, directory)
+                cfg = run_config(env, method, experiment, scale, group, eval_seed, directory)
                 plan.append(PlannedRun(env=env, method=name, seeds=group, directory=directory, config=cfg))
     return plan
 
