@@ -82,6 +82,7 @@ class Experiment:
     comparisons: tuple[tuple[str, str], ...]  # (arm, reference arm) pairs, paired differences
     table: str = "curves"  # "curves": success at budgets + AUC; "lengths": Table I
     refused_scales: tuple[str, ...] = ()  # scales it means nothing at
+    chooses_settings: bool = False  # its tables add the selection episodes' success (what a choice reads)
     # TrainConfig fields set per scale on top of the scale's overrides: {scale: ((field, value), ...)}
     scale_overrides: tuple[tuple[str, tuple[tuple[str, object], ...]], ...] = ()
 
@@ -132,7 +133,7 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
         comparisons=tuple((arm, "dlsrl") for arm in _DEPARTURES),
         # the departures are the cpu preset's, so the gpu scale (the paper's values) has none; 40k
         # env steps (evaluations at 20k and 40k, where fig4's Lift arms still differ) halve the cost
-        refused_scales=("gpu",), scale_overrides=(("cpu", (("steps", 40_000),)),)),
+        refused_scales=("gpu",), chooses_settings=True, scale_overrides=(("cpu", (("steps", 40_000),)),)),
 )}
 
 

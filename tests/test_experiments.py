@@ -141,7 +141,8 @@ def test_resume_logic_skips_finished_runs(tmp_path):
     assert set(outcome.values()) == {"skipped"}
 
 
-def _write_synthetic(run: plan_lib.PlannedRun, success_by_step: dict[int, float], episodes: int = 10):
+def _write_synthetic(run: plan_lib.PlannedRun, success_by_step: dict[int, float], episodes: int = 10,
+                     selection_by_step: dict[int, float] | None = None):
     """metrics.jsonl of every agent of a run: the first k of the episodes succeed (k = rate x episodes)."""
     _fake_run(run, done=True)
     for agent in sweep.enumerate_agents(run.config, run.directory):
@@ -149,6 +150,9 @@ def _write_synthetic(run: plan_lib.PlannedRun, success_by_step: dict[int, float]
             k = int(round(rate * episodes))
             row = dict(env_steps=steps, reporting_success=[1] * k + [0] * (episodes - k),
                        reporting_length=[50] * k + [300] * (episodes - k), success_rate=k / episodes)
+            if selection_by_step is not None:
+                j = int(round(selection_by_step[steps] * 5))
+                row["selection_success"] = [1] * j + [0] * (5 - j)
             io_lib.append_metrics(agent.directory / "metrics.jsonl", row)
 
 
@@ -178,6 +182,26 @@ def test_tables_and_figure_from_synthetic_metrics(tmp_path):
     table = paths["table"].read_text()
     assert "| dlsrl | 2 x 10 | 80.0 [" in table and "success at 48" in table and "dlsrl vs dsrl" in table
     assert paths["figure"].stat().st_size > 5000
+
+
+def test_selection_table_of_departures_reads_the_selection_episodes(tmp_path):
+    """The choice of a setting reads selection success, which the reporting numbers do not decide."""
+    plan = _plan(tmp_path, name="departures", methods=("base", "dlsrl", "dlsrl_tau"), seeds=1)
+    _write_synthetic(plan[0], {0: 0.4}, selection_by_step={0: 0.4})
+    _write_synthetic(plan[1], {0: 0.4, 96: 0.6}, selection_by_step={0: 0.4, 96: 0.8})
+    _write_synthetic(plan[2], {0: 0.4, 96: 0.9}, selection_by_step={0: 0.4, 96: 0.4})  # better reporting
+    paths = outputs.write_outputs(exp_cfg.EXPERIMENTS["departures"], TINY, plan, tmp_path, eval_seed=0)
+    summary = json.loads(paths["summary"].read_text())
+    arms = {a["label"]: a for a in summary["arms"]}
+    assert arms["dlsrl"]["selection_at_last_budget"]["value"] == pytest.approx(0.8)
+    assert arms["dlsrl_tau"]["selection_at_last_budget"]["per_seed"] == [pytest.approx(0.4)]
+    comp = {c["arm"]: c for c in summary["comparisons"]}["dlsrl_tau"]
+    assert comp["selection_at_last_budget"][0] == pytest.approx(-0.4)
+    assert comp["success_at_last_budget"][0] == pytest.approx(0.3)
+    table = paths["table"].read_text()
+    assert "| dlsrl_tau | 40.0 [" in table and "-40.0 [" in table and table.rstrip().endswith("| yes |")
+    fig4 = outputs.write_outputs(exp_cfg.EXPERIMENTS["fig4"], TINY, plan[:2], tmp_path / "f", eval_seed=0)
+    assert "selection success" not in fig4["table"].read_text()  # only experiments that choose settings
 
 
 def test_lengths_table_of_table1(tmp_path):

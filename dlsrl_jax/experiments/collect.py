@@ -19,7 +19,12 @@ from dlsrl_jax.experiments.plan import PlannedRun
 
 @dataclasses.dataclass(frozen=True)
 class Arm:
-    """One arm's reporting-episode results: success and length (S, P, E) at env steps (P,)."""
+    """One arm's reporting-episode results: success and length (S, P, E) at env steps (P,).
+
+    `selection` is the same arm's success on its selection episodes (S, P, E_sel),
+    for choices of settings; None when a metrics row predates per-episode
+    selection results.
+    """
 
     env: str
     label: str  # the method, and the sweep setting when it has one ("dlsrl_lambda lambda_inj=0.03")
@@ -29,21 +34,24 @@ class Arm:
     length: np.ndarray
     seeds: tuple[int, ...]
     complete: bool  # every run of the arm has finished
+    selection: np.ndarray | None = None
 
     @property
     def is_base(self) -> bool:
         return self.algo == "base"
 
 
-def _agent_arrays(rows: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(steps (P,), success (P, E), length (P, E)) of one agent's metrics rows."""
+def _agent_arrays(rows: list[dict]) -> tuple[np.ndarray, ...]:
+    """(steps (P,), success (P, E), length (P, E), selection success (P, E_sel) or None) of one agent."""
     missing = [r["env_steps"] for r in rows if "reporting_success" not in r]
     if missing:
         raise ValueError(f"metrics rows at env steps {missing} have no per-episode results "
                          "(written before the evaluation protocol); rerun them")
     return (np.asarray([r["env_steps"] for r in rows], np.float64),
             np.asarray([r["reporting_success"] for r in rows], np.float64),
-            np.asarray([r["reporting_length"] for r in rows], np.float64))
+            np.asarray([r["reporting_length"] for r in rows], np.float64),
+            np.asarray([r["selection_success"] for r in rows], np.float64)
+            if all("selection_success" in r for r in rows) else None)
 
 
 def _stack(env: str, label: str, algo: str, agents: list[tuple[int, list[dict]]], complete: bool) -> Arm:
@@ -54,9 +62,10 @@ def _stack(env: str, label: str, algo: str, agents: list[tuple[int, list[dict]]]
         if not np.array_equal(s[:n], steps):
             raise ValueError(f"{env} {label}: seed {seed} was evaluated at other env steps "
                              f"({s[:n].tolist()} vs {steps.tolist()})")
+    selection = None if any(a[4] is None for a in arrays) else np.stack([a[4][:n] for a in arrays])
     return Arm(env=env, label=label, algo=algo, steps=steps,
                success=np.stack([a[2][:n] for a in arrays]), length=np.stack([a[3][:n] for a in arrays]),
-               seeds=tuple(a[0] for a in arrays), complete=complete)
+               seeds=tuple(a[0] for a in arrays), complete=complete, selection=selection)
 
 
 def collect_arms(plan: list[PlannedRun]) -> list[Arm]:

@@ -4,8 +4,10 @@ Per arm: the success curve (mean and 95 % interval at every evaluation), success
 at the env-step budgets, the normalised area under the success curve up to the
 last budget, the fluctuation between consecutive evaluations, and at the last
 evaluation success and mean episode length (all episodes, successful ones only),
-each with its per-seed values. Per comparison (arm vs reference arm on one
-task): paired differences, and for episode lengths the relative reduction.
+each with its per-seed values; success on the selection episodes at the last
+budget (for choosing settings, never reported as a result). Per comparison (arm
+vs reference arm on one task): paired differences, and for episode lengths the
+relative reduction.
 The frozen base policy is one evaluation; as a curve it is constant.
 The result is plain JSON (summary.json); tables and figures are drawn from it.
 """
@@ -61,6 +63,8 @@ def arm_summary(arm: Arm, budgets: list[float]) -> dict:
                episodes=int(arm.success.shape[-1]), steps=arm.steps.tolist(), curve=curve, at_budget=at,
                auc=est(_auc(arm, last), arm.success) if reached(arm, last) else None,
                auc_budget=last, final_steps=float(arm.steps[-1]))
+    has_selection = arm.selection is not None and reached(arm, last)
+    out["selection_at_last_budget"] = est(_success_at(arm, last), arm.selection) if has_selection else None
     out["fluctuation"] = None if arm.is_base or arm.steps.size < 2 else est(stats.fluctuation, arm.success)
     out.update({name: est(fn, arm.success, arm.length) for name, fn in FINAL_STATISTICS.items()})
     return out
@@ -85,6 +89,10 @@ def compare_arms(arm: Arm, ref: Arm, budgets: list[float]) -> dict:
 
     out["success_at_last_budget"] = contrast(_success_at(arm, last), _success_at(ref, last)) if both else None
     out["auc"] = contrast(_auc(arm, last), _auc(ref, last)) if both else None
+    with_selection = both and arm.selection is not None and ref.selection is not None
+    out["selection_at_last_budget"] = list(stats.compare(
+        lambda a, b: _success_at(arm, last)(*a) - _success_at(ref, last)(*b), (arm.selection,),
+        (ref.selection,))) if with_selection else None
     out["final_success"] = contrast(FINAL_STATISTICS["success"], FINAL_STATISTICS["success"], with_length=True)
     for name in ("length", "length_successful"):
         out[f"{name}_reduction"] = contrast(FINAL_STATISTICS[name], FINAL_STATISTICS[name], "reduction",

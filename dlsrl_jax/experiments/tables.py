@@ -77,6 +77,20 @@ def comparisons_table(comparisons: list[dict], lengths: bool) -> list[str]:
     return [head, "| --- | --- | --- |", *rows]
 
 
+def selection_table(arms: list[dict], comparisons: list[dict], budget: float) -> list[str]:
+    """Success on the selection episodes at the last budget: what a choice of settings reads."""
+    versus = {c["arm"]: c for c in comparisons}
+    lines = [f"| arm | selection success at {int(budget):,} | per seed | vs reference (points) | "
+             "reference ahead |", "| --- | --- | --- | --- | --- |"]
+    for a in arms:
+        est, c = a.get("selection_at_last_budget"), versus.get(a["label"], {})
+        diff = c.get("selection_at_last_budget")
+        ahead = "-" if diff is None else ("yes" if diff[0] < 0 else "no")
+        vs = "-" if diff is None else f"{_triple_pct(diff)} vs {c['reference']}"
+        lines.append(f"| {a['label']} | {_pct(est)} | {'-' if est is None else _per_seed(est)} | {vs} | {ahead} |")
+    return lines
+
+
 def experiment_markdown(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, summary: dict,
                         budgets: dict[str, list[float]], header: dict) -> str:
     """The experiment's tables, one section per task, with what produced them."""
@@ -93,5 +107,8 @@ def experiment_markdown(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, su
         lines += lengths_table(env, arms) if experiment.table == "lengths" else curves_table(env, arms, budgets[env])
         if comps:
             lines += ["", *comparisons_table(comps, experiment.table == "lengths")]
+        if experiment.chooses_settings:
+            lines += ["", f"Selection episodes (what the choice reads; {experiment.claim}):", "",
+                      *selection_table(arms, comps, budgets[env][-1])]
         lines.append("")
     return "\n".join(lines)
