@@ -162,7 +162,11 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
     Scale("gpu", "gpu", seeds=5, agents_per_program=20,
           overrides=(("eval_every", 50_000), ("eval_episodes", 100), ("selection_episodes", 100)),
           budget_fractions=(0.25, 0.5, 1.0)),
-    Scale("cpu", "cpu", seeds=3, agents_per_program=4,
+    # One seed per program (fig7: one seed x its 4 lambda_inj values): a program is the unit that
+    # resumes, and its checkpoints live on one machine's disk (ignored by git); a one-seed Lift
+    # program of 80k env steps ends inside a 3-hour session even beside another program, a
+    # 3-seed one does not. On this CPU a program's cost grows with its agents, so little is lost.
+    Scale("cpu", "cpu", seeds=3, agents_per_program=1,
           overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
                      ("selection_episodes", 50)),
           budget_fractions=(0.25, 0.5, 1.0),
