@@ -165,7 +165,9 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
     # One seed per program (fig7: one seed x its 4 lambda_inj values): a program is the unit that
     # resumes, and its checkpoints live on one machine's disk (ignored by git); a one-seed Lift
     # program of 80k env steps ends inside a 3-hour session even beside another program, a
-    # 3-seed one does not. On this CPU a program's cost grows with its agents, so little is lost.
+    # 3-seed one does not. Nothing is lost in speed: on the 2-core CPU two one-seed Lift programs
+    # side by side ran at 28-30 env steps/s each (2026-12-18), about 58 in all, where a 3-seed
+    # program made 40.8 (below).
     Scale("cpu", "cpu", seeds=3, agents_per_program=1,
           overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
                      ("selection_episodes", 50)),
