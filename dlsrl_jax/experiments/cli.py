@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "in [0, 2^31 - 1]; the same for every method and training seed (default: %(default)s)")
     p.add_argument("--agents-per-program", type=int, default=None, help="agents (seeds x sweep values) "
                    "trained in one vmapped program, in [1, 4096]; a seed group holds at least one seed "
-                   "(default: the scale's, gpu 20, cpu 4)")
+                   "(default: the scale's, " + ", ".join(f"{s.name} {s.agents_per_program}" for s in exp_cfg.SCALES.values()) + ")")
     p.add_argument("--plan", action="store_true", help="print the runs and their state; run nothing")
     p.add_argument("--report", action="store_true", help="redraw the tables and figure; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
