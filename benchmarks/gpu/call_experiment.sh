@@ -12,7 +12,8 @@
 #   EXP=fig6 | EXP=fig7 ENVS=can_mjx | EXP=table1 ENVS=can_mjx      (docs/gpu.md lists the owed ones)
 # SCALE=cpu runs the cpu scale's experiment on the card instead (same runs, episodes and budget as
 # the 2-core CPU's results/<EXP>-cpu, so their numbers compare; in gpu_runs/$EXP-cpu).
-# AGENTS sets --agents-per-program (default: the gpu scale's 20; fewer agents reach their first
+# AGENTS sets --agents-per-program (default 20, the gpu scale's, at either scale: the cpu scale's
+# one seed per program suits the 2-core CPU, not the card; fewer agents reach their first
 # checkpoint sooner, which matters when the machine may be taken back).
 source benchmarks/gpu/setup.sh || exit 1
 : "${EXP:?set EXP to one of fig4, fig6, fig7, table1}"
@@ -22,7 +23,7 @@ DIR=gpu_runs/$EXP-$SCALE
 ARGS=(--scale=$SCALE --out=$DIR --no-progress)
 for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
 [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
-[ -n "${AGENTS:-}" ] && ARGS+=(--agents-per-program=$AGENTS)
+ARGS+=(--agents-per-program=${AGENTS:-20})
 mkdir -p gpu_runs
 python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | grep -v -i warp
 timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.log 2>&1
