@@ -36,7 +36,8 @@ def _plan(out: pathlib.Path, name="fig4", methods=("base", "dsrl", "dlsrl"), see
 def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
     fig7 = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig7"], exp_cfg.SCALES["cpu"], tmp_path, envs=("lift_mjx",),
                               methods=["base", "dlsrl_lambda"], seeds=3, eval_seed=0)
-    # the lambda grid (4 values) x one seed per program at 4 agents per program
+    # the lambda grid (4 values) x one seed per program (the cpu scale's one agent per program is
+    # at least a seed: a program holds one seed's whole grid)
     assert [r.label for r in fig7] == ["lift_mjx base"] + [f"lift_mjx dlsrl_lambda seed {s}" for s in range(3)]
     # the base policy is evaluated on every seed's episodes: 3 agents
     assert [r.num_agents for r in fig7] == [3, 4, 4, 4] and fig7[1].work == 4 * 80_000
@@ -264,6 +265,25 @@ def test_bad_commands_are_clear_errors(capsys):
         with pytest.raises(SystemExit) as e:
             cli.main(argv + ["--plan"])
         assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_compile_cache_choice(tmp_path):
+    """--compile-cache: 'auto' keeps a configured cache, a folder is used, 'none' leaves XLA's alone."""
+    import jax
+
+    configured = jax.config.jax_compilation_cache_dir
+    assert configured  # the test session's (conftest)
+    try:
+        assert cli.use_compile_cache("none") is None and jax.config.jax_compilation_cache_dir == configured
+        assert cli.use_compile_cache("auto") == pathlib.Path(configured)
+        assert jax.config.jax_compilation_cache_dir == configured
+        assert cli.use_compile_cache(str(tmp_path / "xla")) == tmp_path / "xla"
+        assert (tmp_path / "xla").is_dir() and jax.config.jax_compilation_cache_dir == str(tmp_path / "xla")
+        (tmp_path / "file").write_text("")
+        with pytest.raises(ValueError, match="not a folder; allowed: 'auto', 'none' or a folder"):
+            cli.use_compile_cache(str(tmp_path / "file"))
+    finally:
+        jax.config.update("jax_compilation_cache_dir", configured)
 
 
 @pytest.mark.slow

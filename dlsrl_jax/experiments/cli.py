@@ -31,6 +31,35 @@ from dlsrl_jax.experiments import plan as plan_lib
 from dlsrl_jax.experiments import runner
 
 
+DEFAULT_COMPILE_CACHE = pathlib.Path("~/.cache/dlsrl_jax/xla").expanduser()
+
+
+def use_compile_cache(spec: str) -> pathlib.Path | None:
+    """Point XLA's persistent compilation cache at `spec` ('auto', 'none' or a folder); the folder used.
+
+    An experiment runs many programs of one shape (a method's seeds); from the second on, the
+    cache saves the compilation (measured on the 2-core CPU: a Lift program's first evaluation
+    took 266 s instead of 428 s). 'auto' leaves a folder already configured (the environment
+    variable JAX_COMPILATION_CACHE_DIR, or the test session's) in place.
+    """
+    import jax
+
+    if spec == "none":
+        return None
+    if spec == "auto":
+        current = jax.config.jax_compilation_cache_dir
+        if current:
+            return pathlib.Path(current)
+        folder = DEFAULT_COMPILE_CACHE
+    else:
+        folder = pathlib.Path(spec).expanduser()
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"--compile-cache={spec}: not a folder; allowed: 'auto', 'none' or a folder")
+    folder.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    return folder
+
+
 @dataclasses.dataclass(frozen=True)
 class Setup:
     """A validated experiment command."""
@@ -65,6 +94,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents-per-program", type=int, default=None, help="agents (seeds x sweep values) "
                    "trained in one vmapped program, in [1, 4096]; a seed group holds at least one seed "
                    "(default: the scale's, " + ", ".join(f"{s.name} {s.agents_per_program}" for s in exp_cfg.SCALES.values()) + ")")
+    p.add_argument("--compile-cache", default="auto", metavar="DIR", help="folder of XLA's persistent "
+                   "compilation cache, so that programs of the same shapes compile once: 'auto' keeps one "
+                   "already set (JAX_COMPILATION_CACHE_DIR) or uses " + str(DEFAULT_COMPILE_CACHE) +
+                   "; 'none' turns it off (default: %(default)s)")
     p.add_argument("--plan", action="store_true", help="print the runs and their state; run nothing")
     p.add_argument("--report", action="store_true", help="redraw the tables and figure; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -170,6 +203,10 @@ def main(argv: list[str] | None = None, loaders: runner.Loaders | None = None) -
     from dlsrl_jax.experiments import outputs
 
     if not args.report:
+        try:
+            use_compile_cache(args.compile_cache)
+        except ValueError as err:
+            parser.error(str(err))
         write_manifest(setup, plan, argv)
         runner.run_plan(plan, loaders or runner.default_loaders(), progress=not args.no_progress)
     paths = outputs.write_outputs(setup.experiment, setup.scale, plan, setup.out, setup.eval_seed)
