@@ -91,13 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="experiment folder (default: results/<name>-<scale>)")
     p.add_argument("--eval-seed", type=int, default=0, help="seed of the reporting and selection episodes, "
                    "in [0, 2^31 - 1]; the same for every method and training seed (default: %(default)s)")
+    per_scale = ", ".join(f"{s.name} {s.agents_per_program}" for s in exp_cfg.SCALES.values())
     p.add_argument("--agents-per-program", type=int, default=None, help="agents (seeds x sweep values) "
                    "trained in one vmapped program, in [1, 4096]; a seed group holds at least one seed "
-                   "(default: the scale's, " + ", ".join(f"{s.name} {s.agents_per_program}" for s in exp_cfg.SCALES.values()) + ")")
+                   f"(default: the scale's, {per_scale})")
     p.add_argument("--compile-cache", default="auto", metavar="DIR", help="folder of XLA's persistent "
                    "compilation cache, so that programs of the same shapes compile once: 'auto' keeps one "
                    "already set (JAX_COMPILATION_CACHE_DIR) or uses " + str(DEFAULT_COMPILE_CACHE) +
-                   "; 'none' turns it off (default: %(default)s)")
+                   "; 'none' sets no folder (one already configured stays) (default: %(default)s)")
     p.add_argument("--plan", action="store_true", help="print the runs and their state; run nothing")
     p.add_argument("--report", action="store_true", help="redraw the tables and figure; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
