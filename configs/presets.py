@@ -67,7 +67,9 @@ PRESETS: dict[str, dict] = {
         selection_episodes=50,
         # Value propagation: a success at the end of a Lift episode reaches the first chunks
         # only through ~60 TD backups, each paced by the target net (tau 0.005 -> ~200
-        # updates per backup: 12k updates, several CPU hours).
+        # updates per backup: 12k updates, several CPU hours). Measured on Lift (docs/RESULTS.md,
+        # departures): tau 0.005 gave 31.3 % selection success at 20k and 84.0 % at 40k against
+        # this value's 73.3 % and 90.7 % (3 seeds each).
         tau=0.05,
         critic_lr=1e-3,
         # The noise branch is held near the base policy's own noise: alpha weighs
