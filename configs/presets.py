@@ -71,6 +71,8 @@ PRESETS: dict[str, dict] = {
         # departures): tau 0.005 gave 31.3 % selection success at 20k and 84.0 % at 40k against
         # this value's 73.3 % and 90.7 % (3 seeds each).
         tau=0.05,
+        # DSRL's 3e-4 on Lift: 88.0 % selection success at 40k against this value's 90.7 %
+        # (-2.7 points, interval [-12.7, +8.0]; docs/RESULTS.md, departures): kept, not firmly.
         critic_lr=1e-3,
         # The noise branch is held near the base policy's own noise: alpha weighs
         # KL(pi^z || N(0, I)) instead of DSRL's entropy, tuned towards 1.2 nats (the tanh
