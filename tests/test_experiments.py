@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
+import socket
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -14,6 +18,7 @@ from configs.train import TrainConfig
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import sweep
 from dlsrl_jax.experiments import cli, outputs, runner
+from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
 from test_loop_toyenv import shared_env, shared_policy
 
@@ -140,6 +145,35 @@ def test_resume_logic_skips_finished_runs(tmp_path):
         _fake_run(r, done=True)
     outcome = runner.run_plan(finished, runner.Loaders(env=never, policy=never), progress=False)
     assert set(outcome.values()) == {"skipped"}
+
+
+def test_a_run_another_live_process_holds_is_left_to_it(tmp_path):
+    """Two experiment commands side by side: the second skips the run the first one holds."""
+    plan = _plan(tmp_path, methods=("dsrl",), seeds=1)
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        mine_before = lock_lib.acquire(plan[0].directory)
+        assert mine_before  # nobody held it
+        lock_lib.release(plan[0].directory)
+        # the other process's lock, as its own acquire() writes it
+        lock_lib.lock_path(plan[0].directory).write_text(json.dumps(
+            {"pid": other.pid, "host": socket.gethostname(), "start_time": lock_lib._start_time(other.pid)}))
+
+        def never(*_):
+            raise AssertionError("a run held by another process was started here too")
+
+        outcome = runner.run_plan(plan, runner.Loaders(env=never, policy=never), progress=False, log=lambda _: None)
+        assert outcome == {plan[0].label: "busy"} and not plan[0].directory.exists()
+        assert lock_lib.holder(plan[0].directory)["pid"] == other.pid
+    finally:
+        other.kill()
+        other.wait()
+    # the holder is gone: its lock is stale, taken over, and dropped again when the run ends
+    assert lock_lib.holder(plan[0].directory) is None
+    assert lock_lib.acquire(plan[0].directory)
+    assert lock_lib.holder(plan[0].directory)["pid"] == os.getpid()
+    lock_lib.release(plan[0].directory)
+    assert not lock_lib.lock_path(plan[0].directory).exists()
 
 
 def _write_synthetic(run: plan_lib.PlannedRun, success_by_step: dict[int, float], episodes: int = 10,

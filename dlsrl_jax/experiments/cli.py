@@ -27,6 +27,7 @@ import sys
 from configs import experiments as exp_cfg
 from configs import tasks as tasks_lib
 from dlsrl_jax import io as io_lib
+from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
 from dlsrl_jax.experiments import runner
 
@@ -167,7 +168,7 @@ def write_manifest(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str
         "eval_seed": setup.eval_seed, "agents_per_program": setup.agents_per_program, "argv": argv,
         "runs": [{"label": r.label, "dir": str(r.directory), "agents": r.num_agents, "env_steps": r.work}
                  for r in plan]})
-    (setup.out / ".gitignore").write_text("checkpoints/\n")
+    (setup.out / ".gitignore").write_text("checkpoints/\n*.lock\n")  # lock: see experiments/lock.py
 
 
 def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
@@ -178,7 +179,9 @@ def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
         lines.append(f"  not run (no --algo in train.py yet): {', '.join(setup.skipped_methods)}")
     for r in plan:
         agents = f"{r.num_agents} agent" + ("s" if r.num_agents > 1 else "")
-        lines.append(f"  {r.label}: {agents}, {r.work:,} env steps, {plan_lib.run_status(r)}")
+        held = lock_lib.holder(r.directory)
+        running = f", being run by pid {held['pid']}" if held else ""
+        lines.append(f"  {r.label}: {agents}, {r.work:,} env steps, {plan_lib.run_status(r)}{running}")
     expected = runner.expected_seconds(plan, setup.scale)
     if expected is not None:
         rates = ", ".join(f"{k} {v:g}" for k, v in setup.scale.reference_steps_per_second)

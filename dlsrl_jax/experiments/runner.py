@@ -19,6 +19,7 @@ from tqdm.auto import tqdm
 from configs import experiments as exp_cfg
 from configs.train import TrainConfig
 from dlsrl_jax import sweep
+from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
 from dlsrl_jax.experiments.plan import PlannedRun
 
@@ -116,7 +117,16 @@ class Progress:
 
 
 def execute_run(run: PlannedRun, loaders: Loaders, progress: Progress) -> str:
-    """Run (or continue) one run to its end; 'skipped' when it was done already."""
+    """Run (or continue) one run to its end under its lock.
+
+    'skipped' when it was done already, 'busy' when another live process
+    holds its lock (another experiment command is running it).
+    """
+    with lock_lib.held(run.directory) as ok:
+        return _execute_locked(run, loaders, progress) if ok else "busy"
+
+
+def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress) -> str:
     status = plan_lib.run_status(run)
     if status == "done":
         return "skipped"
@@ -134,14 +144,17 @@ def execute_run(run: PlannedRun, loaders: Loaders, progress: Progress) -> str:
 
 def run_plan(plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True,
              log: Callable[[str], None] = print) -> dict[str, str]:
-    """Every run of the plan in order; returns run label -> 'skipped' / 'resumed' / 'ran'."""
+    """Every run of the plan in order; returns run label -> 'skipped' / 'resumed' / 'ran' / 'busy'."""
     bar = Progress(plan, progress)
     outcome: dict[str, str] = {}
     try:
         for i, run in enumerate(plan):
             t0 = time.time()
             outcome[run.label] = execute_run(run, loaders, bar)
-            if outcome[run.label] != "skipped":
+            if outcome[run.label] == "busy":
+                log(f"[{i + 1}/{len(plan)}] {run.label}: another process is running it "
+                    f"(pid {(lock_lib.holder(run.directory) or {}).get('pid', '?')}); going on to the next run")
+            elif outcome[run.label] != "skipped":
                 log(f"[{i + 1}/{len(plan)}] {run.label}: {outcome[run.label]} in {time.time() - t0:.0f} s; "
                     f"{bar.remaining()}")
     except KeyboardInterrupt:
