@@ -168,9 +168,12 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
     # 3-seed one does not. Nothing is lost in speed: on the 2-core CPU two one-seed Lift programs
     # side by side ran at 28-30 env steps/s each (2026-12-18), about 58 in all, where a 3-seed
     # program made 40.8 (below).
+    # alpha_lr 1e-2: the cpu preset's value until the departures study reverted it to DSRL's 3e-4
+    # (2026-12-18, configs/presets.py); every committed cpu-scale run was made with 1e-2, so the
+    # scale keeps it and those runs still resume and report as one experiment.
     Scale("cpu", "cpu", seeds=3, agents_per_program=1,
           overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
-                     ("selection_episodes", 50)),
+                     ("selection_episodes", 50), ("alpha_lr", 1e-2)),
           budget_fractions=(0.25, 0.5, 1.0),
           # Lift: measured on the rebuilt envs (fig4's dlsrl, a 3-agent program, 3 x 20k env steps
           # and one evaluation in 1,472 s); Can: measured (fig4's dsrl and dlsrl seed 0, one-agent

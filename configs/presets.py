@@ -95,7 +95,13 @@ PRESETS: dict[str, dict] = {
         # and success fell (docs/training.md). The paper's f is unbounded (the gpu preset's).
         mapper_bound="tanh",
         init_alpha=1.0,
-        alpha_lr=1e-2,
+        # DSRL's 3e-4 since 2026-12-18: the preset's earlier 1e-2 did not earn its place. On Lift
+        # (docs/RESULTS.md, departures; 3 seeds, 40k env steps) 3e-4 gave 94.0 % selection success
+        # (100 / 94 / 88) against 1e-2's 90.7 %, +3.3 points [-7.3, +12.7]; alpha then stays near
+        # 1.0-1.6 and the KL overshoots its 1.2-nat target (3.0-3.4 nats at 40k) without harm. The
+        # cpu scale of the experiments keeps 1e-2, the value its committed runs were made with
+        # (configs/experiments.py, Scale "cpu").
+        alpha_lr=3e-4,
         actor_delay_updates=1000,
         # float32: bf16 is only checked for accuracy on CPU, not timed (docs/generator.md).
         matmul_dtype="float32",

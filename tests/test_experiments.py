@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from configs import experiments as exp_cfg
+from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import sweep
@@ -77,6 +78,8 @@ def test_departures_revert_one_preset_value_each(tmp_path):
     preset = plan["dlsrl"]
     assert preset.steps == 40_000 and preset.eval_every == 20_000  # the experiment's cpu budget
     assert (preset.mapper_bound, preset.latent_regulariser, preset.tau) == ("tanh", "prior_kl", 0.05)
+    # the cpu scale pins the alpha_lr its committed runs were made with; train.py's cpu preset took DSRL's
+    assert preset.alpha_lr == 1e-2 and config_lib.resolve("lift_mjx", "cpu", algo="dlsrl").alpha_lr == 3e-4
     reverted = {"dlsrl_unbounded": {"mapper_bound": "none"},
                 "dlsrl_entropy": {"latent_regulariser": "entropy"},  # DSRL's target 0 (the preset's unused one)
                 "dlsrl_no_warmup": {"actor_delay_updates": 0}, "dlsrl_tau": {"tau": 0.005},
