@@ -9,6 +9,9 @@
 source benchmarks/gpu/setup.sh || exit 1
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.12
 T=${TRAIN_TIMEOUT:-540}; STEPS=${STEPS:-80000}
+# The study's preset is the cpu preset as it stood before its alpha_lr went back to DSRL's 3e-4
+# (2026-12-18, decided by this study at cpu scale): every arm keeps alpha_lr 1e-2 but its own.
+STUDY="--alpha-lr=1e-2"
 declare -A ARMS=(
   [preset]=""
   [tau]="--tau=0.005"
@@ -19,7 +22,7 @@ declare -A ARMS=(
   [unbounded]="--mapper-bound=none"
 )
 for arm in ${ONLY:-${!ARMS[@]}}; do
-  timeout $T python3 train.py --env=lift_mjx --preset=cpu ${ARMS[$arm]} --seeds=3 --steps=$STEPS \
+  timeout $T python3 train.py --env=lift_mjx --preset=cpu $STUDY ${ARMS[$arm]} --seeds=3 --steps=$STEPS \
     --no-checkpoints --no-progress --out=$OUT/lift_$arm > $OUT/train_$arm.log 2>&1 &
 done
 wait
