@@ -278,7 +278,7 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
             rows = io_lib.read_metrics(agent.directory / "metrics.jsonl")
             assert [x["env_steps"] for x in rows] == ([0] if r.config.algo == "base" else [0, 32, 64, 96])
             firsts.setdefault(agent.seed, set()).add(tuple(rows[0]["reporting_length"]))
-    assert (out / "fig4.png").exists() and (out / ".gitignore").read_text() == "checkpoints/\n"
+    assert (out / "fig4.png").exists() and (out / ".gitignore").read_text() == "checkpoints/\n*.lock\n"
     table = (out / "fig4.md").read_text()
     assert "## lift_mjx" in table and "| dlsrl | 2 x 6 |" in table and "running" not in table
     manifest = json.loads((out / "experiment.json").read_text())
@@ -289,6 +289,9 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     before = (out / "summary.json").read_text()
     assert cli.main(argv, loaders=runner.Loaders(env=None, policy=None)) == 0  # all done: nothing loaded
     assert ": ran" not in capsys.readouterr().out and (out / "summary.json").read_text() == before
+    # a command on part of the experiment (as a second one beside the first) keeps the whole plan
+    assert cli.main(argv[:3] + ["--methods=base"] + argv[4:], loaders=runner.Loaders(env=None, policy=None)) == 0
+    assert json.loads((out / "experiment.json").read_text())["methods"] == ["base", "dlsrl"]
 
 
 def test_bad_commands_are_clear_errors(capsys):

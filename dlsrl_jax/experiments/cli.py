@@ -161,14 +161,32 @@ def make_plan(setup: Setup) -> list[plan_lib.PlannedRun]:
 
 
 def write_manifest(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str]) -> None:
-    """experiment.json (what this command asked for) and a .gitignore that keeps checkpoints out."""
-    io_lib.write_json(setup.out / "experiment.json", {
+    """experiment.json (what this command asked for) and a .gitignore that keeps checkpoints out.
+
+    A command whose runs are all in the experiment.json already there (a second
+    command beside the first on part of its tasks or methods) leaves it as it is.
+    """
+    path = setup.out / "experiment.json"
+    if not _planned_already(path, setup, plan):
+        _write_plan(setup, plan, argv, path)
+    (setup.out / ".gitignore").write_text("checkpoints/\n*.lock\n")  # lock: see experiments/lock.py
+
+
+def _planned_already(path: pathlib.Path, setup: Setup, plan: list[plan_lib.PlannedRun]) -> bool:
+    if not path.exists():
+        return False
+    held = io_lib.read_json(path)
+    same = (held.get("experiment"), held.get("scale")) == (setup.experiment.name, setup.scale.name)
+    return same and {r.label for r in plan} <= {r["label"] for r in held.get("runs", [])}
+
+
+def _write_plan(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str], path: pathlib.Path) -> None:
+    io_lib.write_json(path, {
         "experiment": setup.experiment.name, "scale": setup.scale.name, "envs": list(setup.envs),
         "methods": setup.methods, "methods_not_available": setup.skipped_methods, "seeds": setup.seeds,
         "eval_seed": setup.eval_seed, "agents_per_program": setup.agents_per_program, "argv": argv,
         "runs": [{"label": r.label, "dir": str(r.directory), "agents": r.num_agents, "env_steps": r.work}
                  for r in plan]})
-    (setup.out / ".gitignore").write_text("checkpoints/\n*.lock\n")  # lock: see experiments/lock.py
 
 
 def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
