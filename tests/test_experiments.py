@@ -6,7 +6,6 @@ import dataclasses
 import json
 import os
 import pathlib
-import socket
 import subprocess
 import sys
 
@@ -155,12 +154,10 @@ def test_a_run_another_live_process_holds_is_left_to_it(tmp_path):
     plan = _plan(tmp_path, methods=("dsrl",), seeds=1)
     other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        mine_before = lock_lib.acquire(plan[0].directory)
-        assert mine_before  # nobody held it
+        assert lock_lib.acquire(plan[0].directory)  # nobody held it
         lock_lib.release(plan[0].directory)
         # the other process's lock, as its own acquire() writes it
-        lock_lib.lock_path(plan[0].directory).write_text(json.dumps(
-            {"pid": other.pid, "host": socket.gethostname(), "start_time": lock_lib._start_time(other.pid)}))
+        lock_lib.lock_path(plan[0].directory).write_text(json.dumps(lock_lib.record_of(other.pid)))
 
         def never(*_):
             raise AssertionError("a run held by another process was started here too")

@@ -20,6 +20,8 @@ import os
 import pathlib
 import socket
 
+from dlsrl_jax import io as io_lib
+
 SUFFIX = ".lock"
 
 
@@ -36,6 +38,11 @@ def _start_time(pid: int) -> str | None:
     return stat.rsplit(")", 1)[1].split()[19]  # field 22 of proc(5), counted after the comm field
 
 
+def record_of(pid: int) -> dict:
+    """What a lock says of its holder: {"pid", "host", "start_time"}."""
+    return {"pid": pid, "host": socket.gethostname(), "start_time": _start_time(pid)}
+
+
 def _alive(holder: dict) -> bool:
     if holder.get("host") != socket.gethostname():
         return True  # another machine's process cannot be checked from here: assume it runs
@@ -43,9 +50,9 @@ def _alive(holder: dict) -> bool:
 
 
 def holder(directory: pathlib.Path) -> dict | None:
-    """The live process holding the run's lock ({"pid", "host", "start_time"}), None if none does."""
+    """The live process holding the run's lock (its record_of), None if none does."""
     try:
-        held = json.loads(lock_path(directory).read_text())
+        held = io_lib.read_json(lock_path(directory))
     except (OSError, ValueError):
         return None
     return held if _alive(held) else None
@@ -55,7 +62,6 @@ def acquire(directory: pathlib.Path) -> bool:
     """Take the run's lock for this process: False when another live process holds it."""
     path = lock_path(directory)
     path.parent.mkdir(parents=True, exist_ok=True)
-    me = {"pid": os.getpid(), "host": socket.gethostname(), "start_time": _start_time(os.getpid())}
     for _ in range(2):  # a stale lock is removed once, then taken
         try:
             fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
@@ -65,15 +71,14 @@ def acquire(directory: pathlib.Path) -> bool:
             path.unlink(missing_ok=True)
             continue
         with os.fdopen(fd, "w") as f:
-            json.dump(me, f)
+            json.dump(record_of(os.getpid()), f)
         return True
     return False
 
 
 def release(directory: pathlib.Path) -> None:
     """Drop the lock if this process holds it."""
-    held = holder(directory)
-    if held is not None and held["pid"] == os.getpid() and held["host"] == socket.gethostname():
+    if holder(directory) == record_of(os.getpid()):
         lock_path(directory).unlink(missing_ok=True)
 
 
