@@ -177,9 +177,9 @@ def test_a_run_another_live_process_holds_is_left_to_it(tmp_path):
 
 
 def _write_synthetic(run: plan_lib.PlannedRun, success_by_step: dict[int, float], episodes: int = 10,
-                     selection_by_step: dict[int, float] | None = None):
+                     selection_by_step: dict[int, float] | None = None, done: bool = True):
     """metrics.jsonl of every agent of a run: the first k of the episodes succeed (k = rate x episodes)."""
-    _fake_run(run, done=True)
+    _fake_run(run, done=done)
     for agent in sweep.enumerate_agents(run.config, run.directory):
         for steps, rate in success_by_step.items():
             k = int(round(rate * episodes))
@@ -249,6 +249,18 @@ def test_lengths_table_of_table1(tmp_path):
     assert "mean length, successful episodes" in table and "| dsrl | 1 x 10 | 96 | 50.0 [" in table
     comp = json.loads(paths["summary"].read_text())["comparisons"][0]
     assert comp["length_reduction"][0] == pytest.approx(0.0) and comp["final_success"][0] == 0.0
+
+
+def test_lengths_compared_only_once_both_arms_reach_the_last_budget(tmp_path):
+    """A DLSRL run still at its first evaluation is not set against DSRL's last one."""
+    plan = _plan(tmp_path, name="table1", seeds=1)
+    _write_synthetic(plan[0], {0: 0.2})
+    _write_synthetic(plan[1], {0: 0.2, 96: 0.5})
+    _write_synthetic(plan[2], {0: 0.2}, done=False)
+    paths = outputs.write_outputs(exp_cfg.EXPERIMENTS["table1"], TINY, plan, tmp_path, eval_seed=0)
+    comp = json.loads(paths["summary"].read_text())["comparisons"][0]
+    assert comp["final_success"] is None and comp["length_reduction"] is None
+    assert "| dlsrl vs dsrl | not reached | not reached | not reached |" in paths["table"].read_text()
 
 
 @pytest.fixture

@@ -93,10 +93,13 @@ def compare_arms(arm: Arm, ref: Arm, budgets: list[float]) -> dict:
     out["selection_at_last_budget"] = list(stats.compare(
         lambda a, b: _success_at(arm, last)(*a) - _success_at(ref, last)(*b), (arm.selection,),
         (ref.selection,))) if with_selection else None
-    out["final_success"] = contrast(FINAL_STATISTICS["success"], FINAL_STATISTICS["success"], with_length=True)
+    # At the last evaluation, which for a run still going is an earlier budget than its reference's:
+    # compared only once both arms have reached the last budget.
+    out["final_success"] = contrast(FINAL_STATISTICS["success"], FINAL_STATISTICS["success"],
+                                    with_length=True) if both else None
     for name in ("length", "length_successful"):
         out[f"{name}_reduction"] = contrast(FINAL_STATISTICS[name], FINAL_STATISTICS[name], "reduction",
-                                            with_length=True)
+                                            with_length=True) if both else None
     return out
 
 

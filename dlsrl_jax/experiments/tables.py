@@ -24,7 +24,9 @@ def _num(est: dict | None) -> str:
 
 
 def _triple_pct(v: list | None, signed: bool = True) -> str:
-    if v is None or v[0] != v[0]:
+    if v is None:
+        return "not reached"  # by both arms (a comparison waits for the last budget)
+    if v[0] != v[0]:
         return "n/a"
     sign = "+" if signed else ""
     return f"{100 * v[0]:{sign}.1f} [{100 * v[1]:{sign}.1f}, {100 * v[2]:{sign}.1f}]"
