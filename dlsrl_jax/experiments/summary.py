@@ -95,11 +95,11 @@ def compare_arms(arm: Arm, ref: Arm, budgets: list[float]) -> dict:
         (ref.selection,))) if with_selection else None
     # At the last evaluation, which for a run still going is an earlier budget than its reference's:
     # compared only once both arms have reached the last budget.
-    out["final_success"] = contrast(FINAL_STATISTICS["success"], FINAL_STATISTICS["success"],
-                                    with_length=True) if both else None
-    for name in ("length", "length_successful"):
-        out[f"{name}_reduction"] = contrast(FINAL_STATISTICS[name], FINAL_STATISTICS[name], "reduction",
-                                            with_length=True) if both else None
+    finals = {"final_success": ("success", "difference"), "length_reduction": ("length", "reduction"),
+              "length_successful_reduction": ("length_successful", "reduction")}
+    for key, (name, kind) in finals.items():
+        fn = FINAL_STATISTICS[name]
+        out[key] = contrast(fn, fn, kind, with_length=True) if both else None
     return out
 
 
