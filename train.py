@@ -111,6 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
       "'float32', or 'bfloat16' (bf16 operands, float32 results; params, layer norms, softmax and "
       "outputs stay float32; DPPO's value MLP stays float32); " + _preset_default("matmul_dtype"))
     _add_adapter_flags(p, d)
+    _add_published_flags(p)
     _add_evaluation_flags(p, d)
     _add_baseline_flags(p)
     a("--sweep", action="append", default=[], metavar="NAME=V1,V2,...",
@@ -153,6 +154,28 @@ def _add_adapter_flags(p: argparse.ArgumentParser, d: config_lib.TrainConfig) ->
                    "row of d_h is shared by the N_a tokens (DLSRL's public config)")
     g.add_argument("--inject-blocks", default=d.inject_blocks, help="Transformer blocks after which "
                    "delta is added: 'all' or indices like '0,2' (default: %(default)s)")
+
+
+def _task_default(field: str) -> str:
+    """'default: per task (lift_mjx: V, ...)' for a published-adapter field a task sets, else TrainConfig's."""
+    if field in config_lib.TASK_ADAPTER_FIELDS:
+        text = ", ".join(f"{k}: {t.adapter[field]}" for k, t in tasks_lib.TASKS.items())
+        scaled = " at the published initial rollouts, scaled by the run's" if field in (
+            "adapter_warmup", "adapter_ramp") else ""
+        return f"default: per task ({text}){scaled}"
+    if any(field in p for p in presets_lib.PRESETS.values()):
+        return _preset_default(field)
+    return f"default: {getattr(config_lib.TrainConfig(), field)}"
+
+
+def _add_published_flags(p: argparse.ArgumentParser) -> None:
+    """The settings that follow DSRL-NA's and DLSRL's code (configs/train.py PUBLISHED_SETTINGS)."""
+    g = p.add_argument_group("the authors' code (DSRL-NA, DLSRL's published adapter), each with the earlier "
+                             "behaviour as an option; docs/training.md has the table")
+    for name, (kind, allowed, text) in config_lib.PUBLISHED_SETTINGS.items():
+        what = f"one of {list(allowed)}" if kind is str else f"in [{allowed[0]}, {allowed[1]}]"
+        g.add_argument("--" + name.replace("_", "-"), type=kind, default=None,
+                       help=f"{text}; {what} ({_task_default(name)})")
 
 
 def _add_evaluation_flags(p: argparse.ArgumentParser, d: config_lib.TrainConfig) -> None:
@@ -208,7 +231,7 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
         selection_episodes=args.selection_episodes, eval_seed=args.eval_seed, mapper_bound=args.mapper_bound,
         mapper_shared_tokens=False if args.per_token_features else None, matmul_dtype=args.matmul_dtype,
         sweep=config_lib.parse_sweep(args.sweep))
-    for name in (*config_lib.FLOAT_HPARAMS, *config_lib.ALGO_SETTINGS):
+    for name in (*config_lib.FLOAT_HPARAMS, *config_lib.ALGO_SETTINGS, *config_lib.PUBLISHED_SETTINGS):
         overrides[name] = getattr(args, name, None)
     return config_lib.resolve(args.env, args.preset, **overrides)
 

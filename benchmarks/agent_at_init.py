@@ -9,8 +9,8 @@ run's programs from its `config.json`, initialises the agents exactly as the run
 training seeds, so theta = phi for DPPO), and evaluates them on the same reporting and selection
 episodes, once per requested `--eval-mode`. Writes one JSON:
 
-    python benchmarks/agent_at_init.py results/fig4-cpu/lift_mjx/dppo/seeds=0-2 \
-        --modes=mean,sample --json=results/fig4-cpu/lift_mjx/dppo/agent_at_init.json
+    python benchmarks/agent_at_init.py results/fig4-cpu_plain/lift_mjx/dppo/seeds=0-2 \
+        --modes=mean,sample --json=results/fig4-cpu_plain/lift_mjx/dppo/agent_at_init.json
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--json", type=pathlib.Path, default=None, help="write the results here")
     args = p.parse_args(argv)
     if not (args.run_dir / "config.json").exists():
-        p.error(f"{args.run_dir}: no config.json (pass a run folder, e.g. results/fig4-cpu/lift_mjx/dppo/seeds=0-2)")
+        p.error(f"{args.run_dir}: no config.json (pass a run folder, e.g. results/fig4-cpu_plain/lift_mjx/dppo/seeds=0-2)")
     args.modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     bad = [m for m in args.modes if m not in MODES]
     if bad or not args.modes:

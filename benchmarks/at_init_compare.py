@@ -7,9 +7,9 @@ This script reads each run folder's agent_at_init.json and its agents' metrics.j
 over all seeds (bootstrap over seeds and episodes, as docs/RESULTS.md's protocol): the untrained
 agents' success, the trained agents' success at each evaluation, and their paired difference.
 
-    python benchmarks/at_init_compare.py results/fig4-cpu/can_mjx/dsrl/seeds=0-0 \\
-        results/fig4-cpu/can_mjx/dsrl/seeds=1-1 results/fig4-cpu/can_mjx/dsrl/seeds=2-2 \\
-        --json=results/fig4-cpu/can_mjx/dsrl/at_init_compare.json
+    python benchmarks/at_init_compare.py results/fig4-cpu_plain/can_mjx/dsrl/seeds=0-0 \\
+        results/fig4-cpu_plain/can_mjx/dsrl/seeds=1-1 results/fig4-cpu_plain/can_mjx/dsrl/seeds=2-2 \\
+        --json=results/fig4-cpu_plain/can_mjx/dsrl/at_init_compare.json
 """
 
 from __future__ import annotations

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from configs.presets import CPU_PLAIN
+
 # The chunk length H of the shipped base policies: used only to size the plan
 # (progress and time estimates) before any policy is loaded.
 PLAN_HORIZON = 4
@@ -64,8 +66,19 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("dlsrl_alpha_lr", "dlsrl", settings=(("alpha_lr", 3e-4),)),
 )}
 
-_DEPARTURES = ("dlsrl_unbounded", "dlsrl_entropy", "dlsrl_no_warmup", "dlsrl_tau", "dlsrl_critic_lr",
-               "dlsrl_alpha_lr")
+_PLAIN_DEPARTURES = ("dlsrl_unbounded", "dlsrl_entropy", "dlsrl_no_warmup", "dlsrl_tau", "dlsrl_critic_lr",
+                     "dlsrl_alpha_lr")
+
+# The earlier cpu preset's algorithmic departures, each added alone to the authors' settings
+# (the cpu scale): a departure comes back into the preset only on this evidence.
+METHODS.update({m.name: m for m in (
+    Method("dlsrl_prior_kl", "dlsrl", settings=(("latent_regulariser", "prior_kl"), ("target_kl", 1.2))),
+    Method("dlsrl_tau_0.05", "dlsrl", settings=(("tau", 0.05),)),
+    Method("dlsrl_critic_warmup", "dlsrl", settings=(("actor_delay_updates", 1000),)),
+    Method("dlsrl_plain_tanh", "dlsrl", settings=(("adapter", "plain"), ("mapper_bound", "tanh"),
+                                                 ("lambda_inj", 0.005))),
+)})
+_DEPARTURES = ("dlsrl_prior_kl", "dlsrl_tau_0.05", "dlsrl_critic_warmup", "dlsrl_plain_tanh")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -125,15 +138,24 @@ EXPERIMENTS: dict[str, Experiment] = {e.name: e for e in (
         envs=("lift_mjx", "can_mjx", "square_mjx"), cpu_envs=("lift_mjx", "can_mjx"), generator="flow",
         methods=("base", "dsrl", "dlsrl"), comparisons=(("dlsrl", "dsrl"),), table="lengths"),
     Experiment(
-        "departures", "Issue 10 item 4: the cpu preset's departures from the paper, reverted one at a time",
-        "not a claim of the paper: a departure of the cpu preset stays only if reverting it lowers "
-        "held-out selection success (the reporting episodes are read after that)",
+        "departures", "The earlier cpu preset's departures, each added alone to the authors' settings",
+        "not a claim of the paper: a departure returns to the cpu preset only if adding it raises "
+        "held-out selection success over the whole budget (final value and lowest evaluation after "
+        "the peak; the reporting episodes are read after that)",
         envs=("lift_mjx",), cpu_envs=("lift_mjx",), generator="diffusion",
         methods=("base", "dlsrl") + _DEPARTURES,
         comparisons=tuple((arm, "dlsrl") for arm in _DEPARTURES),
-        # the departures are the cpu preset's, so the gpu scale (the paper's values) has none; 40k
-        # env steps (evaluations at 20k and 40k, where fig4's Lift arms still differ) halve the cost
-        refused_scales=("gpu",), chooses_settings=True, scale_overrides=(("cpu", (("steps", 40_000),)),)),
+        refused_scales=("gpu", "gpu_plain", "cpu_plain"), chooses_settings=True),
+    Experiment(
+        "departures_plain", "The plain cpu preset's departures from the paper, reverted one at a time",
+        "not a claim of the paper: a departure of the plain cpu preset stayed only if reverting it "
+        "lowered held-out selection success at 40k (the reporting episodes were read after that)",
+        envs=("lift_mjx",), cpu_envs=("lift_mjx",), generator="diffusion",
+        methods=("base", "dlsrl") + _PLAIN_DEPARTURES,
+        comparisons=tuple((arm, "dlsrl") for arm in _PLAIN_DEPARTURES),
+        # 40k env steps (evaluations at 20k and 40k) halved the cost
+        refused_scales=("gpu", "gpu_plain", "cpu", "smoke"), chooses_settings=True,
+        scale_overrides=(("cpu_plain", (("steps", 40_000),)),)),
 )}
 
 
@@ -156,24 +178,41 @@ class Scale:
     # a base run costs per agent (it trains nothing); () = unknown
     reference_eval_seconds: tuple[tuple[str, float], ...] = ()
     cpu_sized: bool = False  # runs the experiments' cpu_envs by default instead of the paper's tasks
+    # TrainConfig fields that change the preset itself, below the algorithm presets (jsrl, dppo)
+    preset_values: tuple[tuple[str, object], ...] = ()
 
 
 SCALES: dict[str, Scale] = {s.name: s for s in (
     Scale("gpu", "gpu", seeds=5, agents_per_program=20,
           overrides=(("eval_every", 50_000), ("eval_episodes", 100), ("selection_episodes", 100)),
           budget_fractions=(0.25, 0.5, 1.0)),
+    # The gpu preset before it followed DLSRL's configs, as its committed Can run was made
+    # (results/fig4-gpu_plain): DSRL's UTD 20 and 2M env steps, lambda_inj 0.06, noise bound 2.5.
+    Scale("gpu_plain", "gpu", seeds=5, agents_per_program=20,
+          overrides=(("eval_every", 50_000), ("eval_episodes", 100), ("selection_episodes", 100),
+                     ("adapter", "plain"), ("episode_end", "success"), ("obs_normalization", "none"),
+                     ("discount_mode", "step"), ("distill_schedule", "per_update"), ("distill_pairing", "min"),
+                     ("log_std_min", -5.0), ("initial_noise_clip", 0.0), ("noise_magnitude", 2.5),
+                     ("lambda_inj", 0.06), ("mapper_width", 256), ("utd", 20), ("steps", 2_000_000)),
+          budget_fractions=(0.25, 0.5, 1.0)),
     # One seed per program (fig7: one seed x its 4 lambda_inj values): a program is the unit that
     # resumes, and its checkpoints live on one machine's disk (ignored by git); a one-seed Lift
     # program of 80k env steps ends inside a 3-hour session even beside another program, a
-    # 3-seed one does not. Nothing is lost in speed: on the 2-core CPU two one-seed Lift programs
-    # side by side ran at 28-30 env steps/s each (2026-12-18), about 58 in all, where a 3-seed
-    # program made 40.8 (below).
-    # alpha_lr 1e-2: the cpu preset's value until the departures study reverted it to DSRL's 3e-4
-    # (2026-12-18, configs/presets.py); every committed cpu-scale run was made with 1e-2, so the
-    # scale keeps it and those runs still resume and report as one experiment.
+    # 3-seed one does not. On the 2-core CPU two one-seed Lift programs side by side ran at 28-30
+    # env steps/s each, about 58 in all, where a 3-seed program made 40.8.
     Scale("cpu", "cpu", seeds=3, agents_per_program=1,
           overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
-                     ("selection_episodes", 50), ("alpha_lr", 1e-2)),
+                     ("selection_episodes", 50)),
+          budget_fractions=(0.25, 0.5, 1.0),
+          reference_steps_per_second=(("lift_mjx", 30.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
+          reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),
+          cpu_sized=True),
+    # The cpu preset before it followed the authors' code (configs/presets.py CPU_PLAIN): every
+    # cpu-scale run committed before that was made here, and still resumes and reports here.
+    Scale("cpu_plain", "cpu", seeds=3, agents_per_program=1,
+          overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100),
+                     ("selection_episodes", 50)),
+          preset_values=tuple(CPU_PLAIN.items()),
           budget_fractions=(0.25, 0.5, 1.0),
           # Lift: measured on the rebuilt envs (fig4's dlsrl, a 3-agent program, 3 x 20k env steps
           # and one evaluation in 1,472 s); Can: measured (fig4's dsrl and dlsrl seed 0, one-agent

@@ -1,9 +1,14 @@
-"""Per-task defaults of online adaptation (DSRL's robomimic settings, REFERENCE.md s.3).
+"""Per-task defaults of online adaptation (DLSRL's robomimic configs, xianchaoxiu/DLSRL).
 
 Units: `initial_random_iterations` counts *vectorised chunk steps* (one chunk of
-H actions in every training env), the unit DSRL's configs use (1501 for Lift
-and Can, 2001 for Square). `utd` is gradient steps per vectorised chunk step
-(30 Lift, 20 Can/Square in DSRL). The episode horizon comes from the env itself
+H actions in every training env), the unit DSRL's and DLSRL's configs use (1,501
+in DLSRL's Lift, Can and Square configs; DSRL's Square used 2,001). `utd` is
+gradient steps per vectorised chunk step: DLSRL's 10 with 50 envs (DSRL's own
+were 30 Lift / 20 Can, Square with 4 envs). `steps` is DLSRL's budget: 1,501 x 50
+initial chunk transitions plus 400,000 online ones, x H = 4 control steps each
+(1,900,200). The discount is DLSRL's 0.99 on all three (DSRL's Square: 0.999).
+`adapter` holds the published adapter's per-task values (dlsrl_*_transformer.yaml;
+Square's config repeats Lift's). The episode horizon comes from the env itself
 (`max_episode_steps`: 300 / 300 / 400); it is repeated here only so that the CLI
 can explain defaults without building an env.
 """
@@ -22,15 +27,24 @@ class TaskDefaults:
     utd: int
     initial_random_iterations: int
     steps: int  # total env (control) steps of a default GPU run
+    adapter: dict = dataclasses.field(default_factory=dict)  # published-adapter fields (TrainConfig names)
 
+
+# The training envs of DLSRL's runs, the unit its warm-up and ramp counts assume.
+PUBLISHED_NUM_ENVS = 50
+_BUDGET = (1501 + 400_000 // PUBLISHED_NUM_ENVS) * PUBLISHED_NUM_ENVS * 4
+_LIFT_ADAPTER = dict(critic_effect_scale=20.0, adapter_l2=5e-2, adapter_gate_l1=1e-1, control_code_l2=5e-2,
+                     gate_code_l2=5e-1, adapter_gradient_scale=0.5, adapter_warmup=10_000, adapter_ramp=75_000)
+_CAN_ADAPTER = dict(critic_effect_scale=100.0, adapter_l2=1e-2, adapter_gate_l1=2e-2, control_code_l2=1e-2,
+                    gate_code_l2=5e-2, adapter_gradient_scale=1.0, adapter_warmup=5_000, adapter_ramp=25_000)
 
 TASKS: dict[str, TaskDefaults] = {
-    "lift_mjx": TaskDefaults(max_episode_steps=300, discount=0.99, utd=30,
-                             initial_random_iterations=1501, steps=1_000_000),
-    "can_mjx": TaskDefaults(max_episode_steps=300, discount=0.99, utd=20,
-                            initial_random_iterations=1501, steps=2_000_000),
-    "square_mjx": TaskDefaults(max_episode_steps=400, discount=0.999, utd=20,
-                               initial_random_iterations=2001, steps=3_000_000),
+    "lift_mjx": TaskDefaults(max_episode_steps=300, discount=0.99, utd=10,
+                             initial_random_iterations=1501, steps=_BUDGET, adapter=_LIFT_ADAPTER),
+    "can_mjx": TaskDefaults(max_episode_steps=300, discount=0.99, utd=10,
+                            initial_random_iterations=1501, steps=_BUDGET, adapter=_CAN_ADAPTER),
+    "square_mjx": TaskDefaults(max_episode_steps=400, discount=0.99, utd=10,
+                               initial_random_iterations=1501, steps=_BUDGET, adapter=_LIFT_ADAPTER),
 }
 
 

@@ -22,6 +22,7 @@ from typing import Any
 
 from configs import presets as presets_lib
 from configs import tasks as tasks_lib
+from dlsrl_jax.adapter import ADAPTERS, CRITIC_INPUTS
 from dlsrl_jax.precision import MATMUL_DTYPES
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
@@ -35,12 +36,15 @@ MAPPER_BOUNDS = ("none", "tanh")
 
 # name -> (allowed closed range, help). These are the sweepable floats.
 FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
-    "lambda_inj": ((0.0, 1.0), "injection strength: delta = lambda_inj * f (Eq. 8); paper best 0.06"),
+    "lambda_inj": ((0.0, 1.0), "injection scale: the published adapter's injection_scale (delta = s(t) * "
+                   "gate * tanh(feature_scale f), s(t) = lambda_inj * schedule; DLSRL's configs: 0.03), or "
+                   "the plain adapter's delta = lambda_inj * f (Eq. 8; the paper's best 0.06)"),
     "actor_lr": ((1e-7, 1.0), "Adam learning rate of actor + mapper"),
     "critic_lr": ((1e-7, 1.0), "Adam learning rate of Q_act and Q_lat"),
     "alpha_lr": ((0.0, 1.0), "Adam learning rate of log alpha (0 keeps alpha fixed at init_alpha)"),
     "tau": ((0.0, 1.0), "Polyak rate of the target critics"),
-    "discount": ((0.0, 1.0), "per-step discount gamma; a chunk of k executed steps is discounted gamma^k"),
+    "discount": ((0.0, 1.0), "discount gamma: once per chunk (--discount-mode=chunk, DSRL) or gamma^k for a "
+                 "chunk of k executed steps (step)"),
     "init_alpha": ((1e-8, 1e3), "initial entropy coefficient alpha"),
     "target_entropy": ((-1e4, 1e4), "target entropy of the learned noise branch (DSRL: 0)"),
     "noise_magnitude": ((1e-3, 10.0), "bound of the actor's noise latent: z in [-m, m]^(H x d_a)"),
@@ -52,6 +56,68 @@ FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
                          "lambda_inj, counted from the actor's first update (0: no ramp, Eq. 8 as "
                          "written; DLSRL's public Can runs ramp)"),
 }
+
+# Settings that follow the authors' code (DSRL-NA, ajwagen/dsrl; DLSRL's published adapter,
+# xianchaoxiu/DLSRL), each keeping the earlier behaviour as an option (docs/training.md, "Faithful
+# to the authors' code"): name -> (type, allowed (a closed range, or the choices), help). Static
+# (compiled in). The adapter settings take their task's value (configs/tasks.py) unless set.
+PUBLISHED_SETTINGS: dict[str, tuple[type, tuple, str]] = {
+    "adapter": (str, ADAPTERS, "how u reaches the generator: 'published' (the authors' code: a gate "
+                "code, delta = s(t) * gate * tanh(feature_scale f), penalties) or 'plain' (Eq. 8: delta = "
+                "lambda_inj * f); dlsrl and dlsrl_rep only"),
+    "latent_critic_input": (str, CRITIC_INPUTS, "published adapter: what Q_lat reads of it: 'features' "
+                            "(critic_effect_scale * delta) or 'codes' (critic_effect_scale * s(t) * [u, g])"),
+    "episode_end": (str, ("time_limit", "success"), "training episodes: 'time_limit' (robomimic for DSRL: "
+                    "success does not end an episode, each step pays its own success reward, the time limit "
+                    "is terminal) or 'success' (the first success ends it, terminal; the time limit "
+                    "bootstraps); evaluation episodes always end at the first success"),
+    "obs_normalization": (str, ("minmax", "none"), "what the actor and critics read: observations min-max "
+                          "normalised to [-1, 1] by the demonstrations' range (DSRL, shipped with the base "
+                          "policy) or raw ('none'); the generator keeps its own normaliser"),
+    "discount_mode": (str, ("chunk", "step"), "'chunk': gamma once per chunk transition (DSRL's learner sees a "
+                      "chunk as one step); 'step': gamma^k for k executed steps"),
+    "distill_schedule": (str, ("after_updates", "per_update"), "'after_updates': --distill-steps "
+                         "distillation steps on fresh minibatches after each iteration's updates (DSRL); "
+                         "'per_update': one inside each update, on its TD minibatch"),
+    "distill_steps": (int, (1, 10_000), "distillation steps per vectorised env step with "
+                      "--distill-schedule=after_updates (DSRL: 10)"),
+    "distill_pairing": (str, ("paired", "min"), "Q_lat head i regresses on Q_act head i ('paired', DSRL) or "
+                        "every head on the min over Q_act's heads ('min')"),
+    "log_std_min": (float, (-100.0, 0.0), "lower clamp of the actor's log std (DSRL: -20)"),
+    "initial_noise_clip": (float, (0.0, 100.0), "the initial random rollouts' z ~ N(0, I) clipped to "
+                           "[-c, c] (DLSRL: 1.5); 0: not clipped (DSRL)"),
+    "gate_max": (float, (0.0, 100.0), "published adapter: gate(g) = gate_max * sigmoid(gate_logit_scale g "
+                 "+ gate_logit_bias)"),
+    "gate_logit_scale": (float, (0.0, 1000.0), "published adapter: the gate's logit scale"),
+    "gate_logit_bias": (float, (-1000.0, 1000.0), "published adapter: the gate's logit bias (a gate code "
+                        "of 0 gives gate_max * sigmoid(bias))"),
+    "feature_scale": (float, (0.0, 1000.0), "published adapter: f is bounded as tanh(feature_scale f)"),
+    "feature_init_std": (float, (0.0, 1.0), "published adapter: std of the mapper's output-layer init"),
+    "control_log_std_init": (float, (-20.0, 2.0), "published adapter: the control and gate codes' initial "
+                             "log std (added to the actor's output)"),
+    "critic_effect_scale": (float, (0.0, 1e5), "published adapter: multiplies the adapter's part of Q_lat's "
+                            "input (DLSRL: Lift 20, Can 100)"),
+    "adapter_l2": (float, (0.0, 1e4), "published adapter: actor-loss penalty on tanh(feature_scale f)^2"),
+    "adapter_gate_l1": (float, (0.0, 1e4), "published adapter: actor-loss penalty on the gate"),
+    "control_code_l2": (float, (0.0, 1e4), "published adapter: actor-loss penalty on u^2"),
+    "gate_code_l2": (float, (0.0, 1e4), "published adapter: actor-loss penalty on the gate code^2"),
+    "adapter_gradient_scale": (float, (0.0, 100.0), "published adapter: scales the gradient reaching the "
+                               "actor through the adapter codes"),
+    "adapter_warmup": (int, (0, 10**10), "published adapter: chunk transitions (all training envs) with s(t) "
+                       "= 0"),
+    "adapter_ramp": (int, (0, 10**10), "published adapter: chunk transitions over which s(t) then rises "
+                     "linearly to lambda_inj"),
+}
+# What these settings were before they followed the authors' code: a saved config without a field
+# reads it at this value (TrainConfig.from_json), and a run's identity leaves it out at this value,
+# so earlier runs keep resuming and reporting as what they were.
+LEGACY_VALUES: dict[str, object] = {
+    "adapter": "plain", "latent_critic_input": "codes", "episode_end": "success", "obs_normalization": "none", "discount_mode": "step",
+    "distill_schedule": "per_update", "distill_pairing": "min", "log_std_min": -5.0, "initial_noise_clip": 0.0,
+}
+# The adapter settings a task sets (configs/tasks.py TaskDefaults.adapter).
+TASK_ADAPTER_FIELDS = ("critic_effect_scale", "adapter_l2", "adapter_gate_l1", "control_code_l2", "gate_code_l2",
+                       "adapter_gradient_scale", "adapter_warmup", "adapter_ramp")
 
 # Settings of the baselines (--algo=jsrl, --algo=dppo; docs/training.md): name -> (type, allowed
 # closed range, help). They are static (compiled into the program, not sweepable); the other
@@ -134,7 +200,7 @@ class TrainConfig:
     checkpoints: bool = True
     sweep: tuple[tuple[str, tuple[float, ...]], ...] = ()
     # float hyperparameters (FLOAT_HPARAMS); paper / DSRL values
-    lambda_inj: float = 0.06
+    lambda_inj: float = 0.03  # DLSRL's injection_scale (Lift, Can, Square)
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
     alpha_lr: float = 3e-4
@@ -142,11 +208,37 @@ class TrainConfig:
     discount: float = 0.99
     init_alpha: float = 1.0
     target_entropy: float = 0.0
-    noise_magnitude: float = 2.5
+    noise_magnitude: float = 1.0  # DSRL-NA acts in the tiled [-1, 1] action box
     reward_shift: float = -1.0
     distill_actor_fraction: float = 0.0
     target_kl: float = 5.0
     inj_ramp_updates: float = 0.0
+    # the authors' code (PUBLISHED_SETTINGS; LEGACY_VALUES are the earlier behaviour)
+    adapter: str = "published"
+    latent_critic_input: str = "features"
+    episode_end: str = "time_limit"
+    obs_normalization: str = "minmax"
+    discount_mode: str = "chunk"
+    distill_schedule: str = "after_updates"
+    distill_steps: int = 10
+    distill_pairing: str = "paired"
+    log_std_min: float = -20.0
+    initial_noise_clip: float = 1.5
+    # the published adapter (DLSRL's Lift / Square values; resolve() takes the task's)
+    gate_max: float = 0.2
+    gate_logit_scale: float = 5.0
+    gate_logit_bias: float = -2.5
+    feature_scale: float = 0.25
+    feature_init_std: float = 1e-3
+    control_log_std_init: float = -2.0
+    critic_effect_scale: float = 20.0
+    adapter_l2: float = 5e-2
+    adapter_gate_l1: float = 1e-1
+    control_code_l2: float = 5e-2
+    gate_code_l2: float = 5e-1
+    adapter_gradient_scale: float = 0.5
+    adapter_warmup: int = 10_000
+    adapter_ramp: int = 75_000
     # baselines (ALGO_SETTINGS): JSRL's curriculum (our choices; the paper gives none) and DPPO's
     # robomimic settings (REFERENCE.md s.5)
     jsrl_stages: int = 10
@@ -192,6 +284,7 @@ class TrainConfig:
     def from_json(d: dict[str, Any]) -> "TrainConfig":
         d = dict(d)
         d["sweep"] = tuple((k, tuple(float(x) for x in v)) for k, v in d.get("sweep", {}).items())
+        d = {**LEGACY_VALUES, **d}  # a config saved before a setting existed ran its earlier behaviour
         known = {f.name for f in dataclasses.fields(TrainConfig)}
         return TrainConfig(**{k: v for k, v in d.items() if k in known})
 
@@ -290,6 +383,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         for v in vals:
             _check_range(f"--sweep {name}", v, lo, hi)
     parse_inject_blocks(cfg.inject_blocks)
+    validate_table(cfg, PUBLISHED_SETTINGS)
     validate_algo_settings(cfg)
     if cfg.buffer_size < cfg.num_envs:
         raise ValueError(f"buffer_size={cfg.buffer_size} must hold at least one iteration "
@@ -297,6 +391,20 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.algo == "base" and cfg.sweep:
         raise ValueError("--algo=base evaluates the frozen policy only; --sweep has nothing to sweep")
     return cfg
+
+
+def validate_table(cfg: TrainConfig, table: dict[str, tuple[type, tuple, str]]) -> None:
+    """Each field of a (type, allowed, help) table: one of its choices, or a number in its range."""
+    for name, (kind, allowed, _) in table.items():
+        v = getattr(cfg, name)
+        if kind is str:
+            if v not in allowed:
+                raise ValueError(f"{name}={v!r} is not allowed; allowed: {list(allowed)}")
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and not isinstance(v, int)):
+            raise ValueError(f"{name}={v!r} must be {'an integer' if kind is int else 'a number'} in "
+                             f"[{allowed[0]}, {allowed[1]}]")
+        _check_range(name, v, *allowed)
 
 
 def validate_algo_settings(cfg: TrainConfig) -> None:
@@ -322,13 +430,15 @@ def validate_algo_settings(cfg: TrainConfig) -> None:
                          "earlier denoising steps get the smaller clip)")
 
 
-def resolve(env: str, preset: str = "auto", **overrides) -> TrainConfig:
+def resolve(env: str, preset: str = "auto", preset_values: dict | None = None, **overrides) -> TrainConfig:
     """Build a validated TrainConfig: overrides > algorithm preset > preset > task > defaults.
 
     The algorithm preset (presets.ALGO_PRESETS, for jsrl and dppo) replaces some of the scale
     preset's values, e.g. DPPO's own batch and env counts.
 
-    `overrides` holds only what the user set (None values are ignored).
+    `overrides` holds only what the user set (None values are ignored); `preset_values` change the
+    preset itself (below the algorithm preset): how the experiments' cpu_plain scale runs the
+    earlier cpu preset.
     """
     if env not in tasks_lib.TASKS:
         raise ValueError(f"unknown env {env!r}; known envs: {sorted(tasks_lib.TASKS)}")
@@ -337,9 +447,9 @@ def resolve(env: str, preset: str = "auto", **overrides) -> TrainConfig:
     if preset not in presets_lib.PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {list(presets_lib.PRESET_NAMES)} or auto")
     task = tasks_lib.TASKS[env]
-    values: dict[str, Any] = {"env": env, "preset": preset, "discount": task.discount}
+    values: dict[str, Any] = {"env": env, "preset": preset, "discount": task.discount, **task.adapter}
     algo_preset = presets_lib.ALGO_PRESETS.get(overrides.get("algo") or TrainConfig.algo, {})
-    for name, v in {**presets_lib.PRESETS[preset], **algo_preset.get(preset, {})}.items():
+    for name, v in {**presets_lib.PRESETS[preset], **(preset_values or {}), **algo_preset.get(preset, {})}.items():
         values[name] = getattr(task, name) if v == "task" else v
     known = {f.name for f in dataclasses.fields(TrainConfig)}
     for name, v in overrides.items():
@@ -347,4 +457,21 @@ def resolve(env: str, preset: str = "auto", **overrides) -> TrainConfig:
             raise ValueError(f"unknown setting {name!r}; known: {sorted(known)}")
         if v is not None:
             values[name] = v
+    _scale_adapter_schedule(values, task, overrides)
     return validate(TrainConfig(**values))
+
+
+def _scale_adapter_schedule(values: dict[str, Any], task, overrides: dict) -> None:
+    """The published warm-up and ramp, scaled by this run's initial-rollout transitions.
+
+    DLSRL's values count transitions of a run with the published initial rollouts (1,501
+    iterations x 50 envs); a run with fewer (the cpu preset's 240 x 4) gets them scaled by the
+    ratio, so the adapter comes on at the same point relative to the start of learning. The
+    published rollouts give the published values; a value set by the caller is kept.
+    """
+    initial = values.get("initial_random_iterations", TrainConfig.initial_random_iterations)
+    envs = values.get("num_envs", TrainConfig.num_envs)
+    ratio = initial * envs / (task.initial_random_iterations * tasks_lib.PUBLISHED_NUM_ENVS)
+    for name in ("adapter_warmup", "adapter_ramp"):
+        if overrides.get(name) is None and ratio != 1.0:
+            values[name] = int(round(values[name] * ratio))

@@ -52,9 +52,11 @@ import optax
 from flax import struct
 
 from configs.train import FLOAT_HPARAMS, INJECTING_ALGOS, TrainConfig
+from dlsrl_jax import adapter as adapter_lib
+from dlsrl_jax import obs_range as obs_range_lib
 from dlsrl_jax import precision
 
-LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+LOG_STD_MAX = 2.0  # the lower clamp is AgentSpec.log_std_min (DSRL: -20)
 _LOG_2 = math.log(2.0)
 
 
@@ -121,6 +123,17 @@ class AgentSpec:
     latent_regulariser: str = "entropy"  # "entropy" (paper) or "prior_kl" (KL to N(0, I))
     td_regulariser: str = "soft"  # "soft": the TD target subtracts alpha x the regulariser; "none": not
     matmul_dtype: str = "float32"  # compute precision of the MLPs' matmuls (precision.MATMUL_DTYPES)
+    # The published adapter's settings; None: the plain adapter delta = lambda_inj f (Eq. 8)
+    adapter: adapter_lib.AdapterSpec | None = None
+    # The actor's and critics' observation normaliser (min-max to [-1, 1]); None: raw observations
+    obs_low: tuple[float, ...] | None = None
+    obs_high: tuple[float, ...] | None = None
+    discount_per_chunk: bool = False  # DSRL: gamma once per chunk; False: gamma^k for k executed steps
+    distill_paired: bool = False  # DSRL: Q_lat head i regresses on Q_act head i; False: on the min
+    log_std_min: float = -5.0  # lower clamp of the actor's log std (DSRL: -20)
+    # DSRL's schedule: this many distillation steps, each on a fresh minibatch, after each
+    # iteration's critic and actor updates; 0: one per update, on its TD minibatch
+    distill_steps_after: int = 0
 
     def __post_init__(self):
         precision.check_matmul_dtype(self.matmul_dtype)
@@ -129,6 +142,11 @@ class AgentSpec:
     def prior_kl(self) -> bool:
         """The z branch is regularised by KL(pi^z || N(0, I)) instead of its entropy."""
         return self.latent_regulariser == "prior_kl" and self.learns_z
+
+    @property
+    def published(self) -> bool:
+        """The published adapter (gate code, gated tanh feature, codes in Q_lat) is in use."""
+        return self.adapter is not None and self.learns_u
 
     @property
     def learns_z(self) -> bool:
@@ -156,6 +174,11 @@ class AgentSpec:
         return self.horizon * self.action_dim
 
     @property
+    def gate_size(self) -> int:
+        """Width of the gate code the actor outputs (published adapter only)."""
+        return adapter_lib.GATE_DIM if self.published else 0
+
+    @property
     def f_size(self) -> int:
         """Size of the compact adapter feature the mapper outputs."""
         tokens = 1 if self.mapper_shared_tokens else self.num_action_tokens
@@ -171,7 +194,47 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
         mapper_shared_tokens=cfg.mapper_shared_tokens, mapper_bound=cfg.mapper_bound,
         critic_ensemble=cfg.critic_ensemble,
         batch_size=cfg.batch_size, latent_regulariser=cfg.latent_regulariser,
-        td_regulariser=cfg.td_regulariser, matmul_dtype=cfg.matmul_dtype)
+        td_regulariser=cfg.td_regulariser, matmul_dtype=cfg.matmul_dtype,
+        adapter=adapter_spec_from_config(cfg), **obs_bounds_from(cfg, policy),
+        discount_per_chunk=cfg.discount_mode == "chunk", distill_paired=cfg.distill_pairing == "paired",
+        log_std_min=float(cfg.log_std_min),
+        distill_steps_after=cfg.distill_steps if cfg.distill_schedule == "after_updates" else 0)
+
+
+def adapter_spec_from_config(cfg: TrainConfig) -> adapter_lib.AdapterSpec | None:
+    """The published adapter's static settings, or None for the plain adapter."""
+    if cfg.adapter != "published":
+        return None
+    return adapter_lib.AdapterSpec(
+        gate_max=cfg.gate_max, gate_logit_scale=cfg.gate_logit_scale, gate_logit_bias=cfg.gate_logit_bias,
+        feature_scale=cfg.feature_scale, feature_init_std=cfg.feature_init_std,
+        control_log_std_init=cfg.control_log_std_init, critic_effect_scale=cfg.critic_effect_scale,
+        l2=cfg.adapter_l2, gate_l1=cfg.adapter_gate_l1, control_l2=cfg.control_code_l2,
+        gate_code_l2=cfg.gate_code_l2, gradient_scale=cfg.adapter_gradient_scale,
+        warmup=cfg.adapter_warmup, ramp=cfg.adapter_ramp, critic_input=cfg.latent_critic_input)
+
+
+def obs_bounds_from(cfg: TrainConfig, policy) -> dict:
+    """{obs_low, obs_high} of the agents' normaliser, shipped with the base policy (dlsrl_jax/obs_range.py)."""
+    if cfg.obs_normalization == "none":
+        return {}
+    found = getattr(policy, "metadata", {}).get("agent_obs_range")
+    if found is None:
+        raise ValueError("--obs-normalization=minmax needs the base policy's agent_obs_range.json (the "
+                         "demonstrations' per-feature range; make it with python -m dlsrl_jax.obs_range), "
+                         "and this policy has none; or pass --obs-normalization=none")
+    if len(found["low"]) != policy.obs_dim or len(found["high"]) != policy.obs_dim:
+        raise ValueError(f"agent_obs_range.json has {len(found['low'])} features, the policy reads "
+                         f"{policy.obs_dim}")
+    return dict(obs_low=tuple(float(v) for v in found["low"]), obs_high=tuple(float(v) for v in found["high"]))
+
+
+def agent_obs(spec: AgentSpec, obs: jax.Array) -> jax.Array:
+    """What the actor and critics read of an observation: min-max normalised, or raw."""
+    if spec.obs_low is None:
+        return obs
+    low, high = jnp.asarray(spec.obs_low, jnp.float32), jnp.asarray(spec.obs_high, jnp.float32)
+    return obs_range_lib.normalise(low, high, obs)
 
 
 # ----------------------------------------------------------------------------
@@ -212,13 +275,17 @@ def _actor_net(spec: AgentSpec) -> MLP:
     # actor starts at the base policy's noise (see _squashed_gaussian's offset). A head
     # of std 1e-2 already shifted each z dimension by ~0.3 state-dependently (KL ~2 nats
     # from N(0, I)), which cost the Lift base policy 16 of its 46 points before any update.
-    out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u)
+    out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u + spec.gate_size)
     return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=0.0,
                matmul_dtype=spec.matmul_dtype)
 
 
 def _mapper_net(spec: AgentSpec) -> MLP:
-    # Small init of the last layer: f starts at ~0 (std 1e-3, DLSRL config).
+    # Small init of the last layer: f starts at ~0 (std 1e-3, DLSRL config). The published
+    # adapter's mapper has one hidden layer of `hidden_dim` (DLSRL's 128), the plain one two.
+    if spec.published:
+        return MLP(spec.mapper_width, 1, spec.f_size, out_init_std=spec.adapter.feature_init_std,
+                   matmul_dtype=spec.matmul_dtype)
     return MLP(spec.mapper_width, 2, spec.f_size, out_init_std=1e-3, matmul_dtype=spec.matmul_dtype)
 
 
@@ -227,7 +294,14 @@ def _critic_net(spec: AgentSpec) -> MLP:
 
 
 def _latent_critic_in_dim(spec: AgentSpec) -> int:
-    return spec.obs_dim + spec.z_size + (spec.f_size if spec.learns_u else 0)
+    return spec.obs_dim + spec.z_size + (latent_adapter_dim(spec) if spec.learns_u else 0)
+
+
+def latent_adapter_dim(spec: AgentSpec) -> int:
+    """Width of the adapter's part of Q_lat's input: f (plain), or the published adapter's."""
+    if spec.published:
+        return adapter_lib.critic_input_dim(spec.adapter, spec.u_dim, spec.f_size)
+    return spec.f_size
 
 
 def _action_critic_in_dim(spec: AgentSpec) -> int:
@@ -248,19 +322,23 @@ def q_act_values(spec: AgentSpec, params, obs: jax.Array, actions: jax.Array) ->
     """Q_act(o, a) for every ensemble member: (E, B)."""
     b = obs.shape[0]
     chex.assert_shape(actions, (b,) + spec.z_shape)
-    x = jnp.concatenate([obs, actions.reshape(b, -1)], axis=-1)
+    x = jnp.concatenate([agent_obs(spec, obs), actions.reshape(b, -1)], axis=-1)
     return _ensemble_apply(_critic_net(spec), params, x)
 
 
 def q_lat_values(spec: AgentSpec, params, obs: jax.Array, z: jax.Array,
-                 f_compact: jax.Array | None) -> jax.Array:
-    """Q_lat(o, z, f) for every ensemble member: (E, B). f_compact is the mapper output."""
+                 adapter_in: jax.Array | None) -> jax.Array:
+    """Q_lat(o, z, .) for every ensemble member: (E, B).
+
+    adapter_in (latent_adapter_input): the mapper output f (plain adapter, Eq. 9's Q_lat(o, z, f)),
+    or the published adapter's scaled codes (or delta).
+    """
     b = obs.shape[0]
     chex.assert_shape(z, (b,) + spec.z_shape)
-    parts = [obs, z.reshape(b, -1)]
+    parts = [agent_obs(spec, obs), z.reshape(b, -1)]
     if spec.learns_u:
-        chex.assert_shape(f_compact, (b, spec.f_size))
-        parts.append(f_compact)
+        chex.assert_shape(adapter_in, (b, latent_adapter_dim(spec)))
+        parts.append(adapter_in)
     return _ensemble_apply(_critic_net(spec), params, jnp.concatenate(parts, axis=-1))
 
 
@@ -269,14 +347,14 @@ def q_lat_values(spec: AgentSpec, params, obs: jax.Array, z: jax.Array,
 # ----------------------------------------------------------------------------
 
 
-def _squashed_gaussian(key, mean, log_std, scale, deterministic: bool):
+def _squashed_gaussian(key, mean, log_std, scale, deterministic: bool, log_std_min: float):
     """x = scale * tanh(mean + std * eps); returns (x, log density of x) summed over dims.
 
     The pre-tanh std is exp(log_std) / scale: a zero network output then gives
     x = scale tanh(eps / scale) ~ eps for |eps| < scale, i.e. about N(0, 1), the
     base policy's own noise distribution (at scale 1 this is the usual SAC actor).
     """
-    log_std = jnp.clip(log_std - jnp.log(scale), LOG_STD_MIN, LOG_STD_MAX)
+    log_std = jnp.clip(log_std - jnp.log(scale), log_std_min, LOG_STD_MAX)
     eps = jnp.zeros_like(mean) if deterministic else jax.random.normal(key, mean.shape)
     pre = mean + jnp.exp(log_std) * eps
     gauss_logp = -0.5 * jnp.square(eps) - log_std - 0.5 * math.log(2 * math.pi)
@@ -294,6 +372,7 @@ class Latents:
     logp_z / logp_u: (B,) log densities of the learned branches (0 when not learned);
     logp_z is the density of z itself, in [-m, m]^(H x d_a).
     z_log_scale: (B,) dim(z) log m for a learned z (0 otherwise): log pi(z / m) = logp_z + z_log_scale.
+    g: (B, 1) the published adapter's gate code in [-1, 1], or None.
     """
 
     z: jax.Array
@@ -301,6 +380,7 @@ class Latents:
     logp_z: jax.Array
     logp_u: jax.Array
     z_log_scale: jax.Array
+    g: jax.Array | None = None
 
     def entropy_logp(self, spec: AgentSpec) -> jax.Array:
         """log pi of the branch carrying the entropy term (z; u for dlsrl_rep), in [-1, 1] units.
@@ -339,23 +419,40 @@ def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, ke
     b = obs.shape[0]
     k_z, k_u, k_prior = jax.random.split(key, 3)
     zero = jnp.zeros((b,), jnp.float32)
-    out = _actor_net(spec).apply(actor_params, obs) if (spec.learns_z or spec.learns_u) else None
+    out = _actor_net(spec).apply(actor_params, agent_obs(spec, obs)) if (spec.learns_z or spec.learns_u) \
+        else None
     pos = 0
     if spec.learns_z:
         mean, log_std = out[:, :spec.z_size], out[:, spec.z_size:2 * spec.z_size]
         pos = 2 * spec.z_size
-        z, logp_z = _squashed_gaussian(k_z, mean, log_std, hp.noise_magnitude, deterministic)
+        z, logp_z = _squashed_gaussian(k_z, mean, log_std, hp.noise_magnitude, deterministic, spec.log_std_min)
         z = z.reshape((b,) + spec.z_shape)
         z_log_scale = jnp.full((b,), spec.z_size * jnp.log(hp.noise_magnitude))
     else:
         z, logp_z = jax.random.normal(k_prior, (b,) + spec.z_shape), zero
         z_log_scale = zero
+    u = g = None
+    logp_u = zero
     if spec.learns_u:
         mean, log_std = out[:, pos:pos + spec.u_dim], out[:, pos + spec.u_dim:pos + 2 * spec.u_dim]
-        u, logp_u = _squashed_gaussian(k_u, mean, log_std, jnp.float32(1.0), deterministic)
-    else:
-        u, logp_u = None, zero
-    return Latents(z=z, u=u, logp_z=logp_z, logp_u=logp_u, z_log_scale=z_log_scale)
+        if spec.published:  # the control code starts narrow (DLSRL: control_log_std_init -2)
+            log_std = log_std + spec.adapter.control_log_std_init
+        u, logp_u = _squashed_gaussian(k_u, mean, log_std, jnp.float32(1.0), deterministic, spec.log_std_min)
+    if spec.published:
+        g = _gate_code(spec, out[:, pos + 2 * spec.u_dim:], jax.random.fold_in(k_u, 1), deterministic)
+    return Latents(z=z, u=u, logp_z=logp_z, logp_u=logp_u, z_log_scale=z_log_scale, g=g)
+
+
+def _gate_code(spec: AgentSpec, out: jax.Array, key, deterministic: bool) -> jax.Array:
+    """The published adapter's gate code g (B, 1) in [-1, 1], a squashed Gaussian like u (no entropy).
+
+    Its log std starts at the control code's (inferred: the configs set one init for both codes).
+    """
+    chex.assert_shape(out, (None, 2 * adapter_lib.GATE_DIM))
+    mean, log_std = out[:, :adapter_lib.GATE_DIM], out[:, adapter_lib.GATE_DIM:]
+    g, _ = _squashed_gaussian(key, mean, log_std + spec.adapter.control_log_std_init, jnp.float32(1.0),
+                              deterministic, spec.log_std_min)
+    return g
 
 
 def prior_latents(spec: AgentSpec, batch: int, key) -> Latents:
@@ -376,6 +473,8 @@ def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
     """
     chex.assert_shape(u, (None, spec.u_dim))
     f = _mapper_net(spec).apply(mapper_params, u)
+    if spec.published:  # bounded inside the delta: tanh(feature_scale f) (dlsrl_jax/adapter.py)
+        return f
     return jnp.tanh(f) if spec.mapper_bound == "tanh" else f
 
 
@@ -397,13 +496,28 @@ def with_injection_scale(hp: Hparams, updates: jax.Array, actor_delay_updates: i
     return hp.replace(lambda_inj=injection_scale(hp, updates, actor_delay_updates))
 
 
-def injection_delta(spec: AgentSpec, f_compact: jax.Array, lambda_inj) -> jax.Array:
-    """delta = lambda_inj * f, broadcast to the action tokens: (B, N_a, d_h) (Eq. 8)."""
+def injection_delta(spec: AgentSpec, f_compact: jax.Array, lambda_inj, gate_code=None) -> jax.Array:
+    """delta broadcast to the action tokens: (B, N_a, d_h).
+
+    plain: lambda_inj * f (Eq. 8); published: s * gate(g) * tanh(feature_scale f) with s =
+    lambda_inj at its scheduled value (dlsrl_jax/adapter.py).
+    """
     b = f_compact.shape[0]
     tokens = 1 if spec.mapper_shared_tokens else spec.num_action_tokens
+    if spec.published:
+        chex.assert_shape(gate_code, (b, adapter_lib.GATE_DIM))
+        d = adapter_lib.delta(spec.adapter, f_compact, gate_code, lambda_inj).reshape(b, tokens, spec.token_width)
+        return jnp.broadcast_to(d, (b, spec.num_action_tokens, spec.token_width))
     f = f_compact.reshape(b, tokens, spec.token_width)
     f = jnp.broadcast_to(f, (b, spec.num_action_tokens, spec.token_width))
     return lambda_inj * f
+
+
+def latent_adapter_input(spec: AgentSpec, lat: "Latents", f_compact: jax.Array, lambda_inj) -> jax.Array:
+    """The adapter's part of Q_lat's input: f (plain), or the published adapter's scaled codes / delta."""
+    if spec.published:
+        return adapter_lib.critic_input(spec.adapter, lat.u, lat.g, f_compact, lambda_inj)
+    return f_compact
 
 
 def generate_actions(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams,
@@ -416,7 +530,7 @@ def generate_actions(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hpa
     frozen = jax.lax.stop_gradient(gen_params)
     delta = None
     if latents.u is not None:
-        delta = injection_delta(spec, adapter_features(spec, mapper_params, latents.u), hp.lambda_inj)
+        delta = injection_delta(spec, adapter_features(spec, mapper_params, latents.u), hp.lambda_inj, latents.g)
     actions = policy.sample(frozen, obs, latents.z, delta, inject_mask)
     chex.assert_shape(actions, (obs.shape[0],) + spec.z_shape)
     return actions
@@ -493,7 +607,7 @@ def init_agent(spec: AgentSpec, key, hp: Hparams) -> tuple[AgentParams, AgentOpt
 
 def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat_next: Latents,
                    next_actions: jax.Array | None) -> jax.Array:
-    """y = r + (1 - terminal) gamma^k [min_i Q_targ_i(o', a') - alpha log pi(z' | o')] (sg).
+    """y = r + (1 - terminal) gamma^(1 or k) [min_i Q_targ_i(o', a') - alpha log pi(z' | o')] (sg).
 
     The alpha term (log pi, or log pi - log N(0, I) with the prior-KL regulariser)
     is the soft value of SAC and DSRL; with td_regulariser "none" it is left out
@@ -511,7 +625,9 @@ def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat
     v_next = jnp.min(q_next, axis=0)
     if spec.td_regulariser == "soft":
         v_next = v_next - jnp.exp(params.log_alpha) * lat_next.regulariser(spec)
-    bootstrap = (1.0 - batch["terminal"]) * jnp.power(hp.discount, batch["discount_steps"])
+    # DSRL's learner sees a chunk as one step (gamma per chunk); "step": gamma^k, k executed steps
+    per_chunk = hp.discount if spec.discount_per_chunk else jnp.power(hp.discount, batch["discount_steps"])
+    bootstrap = (1.0 - batch["terminal"]) * per_chunk
     return jax.lax.stop_gradient(batch["reward"] + bootstrap * v_next)
 
 
@@ -537,7 +653,10 @@ def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax
 
 def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array,
                          key) -> tuple[Latents, jax.Array | None]:
-    """Eq. 9's inputs: z^ ~ N(0, I), u^ ~ pi^u(o), f^ = A(u^), all stop-gradient.
+    """Eq. 9's inputs: z^ ~ N(0, I), u^ (and the gate code g^) ~ pi(o), Q_lat's adapter input, all sg.
+
+    Returns (latents, adapter input): f^ = A(u^) for the plain adapter (Q_lat(o, z, f)), the
+    published adapter's scaled codes otherwise (latent_adapter_input).
 
     With `hp.distill_actor_fraction` = p > 0 the first round(p B) rows take z^ from
     the actor, z^ ~ pi^z(o), instead of the prior (the paper: p = 0). Q_lat is
@@ -548,25 +667,35 @@ def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs:
     b = obs.shape[0]
     k_z, k_u = jax.random.split(key)
     z_hat = jax.random.normal(k_z, (b,) + spec.z_shape)
-    u_hat = f_hat = None
+    u_hat = g_hat = f_hat = None
     if spec.learns_z or spec.learns_u:
         lat = jax.lax.stop_gradient(actor_latents(spec, params.actor, hp, obs, k_u))
         if spec.learns_z:
             from_actor = jnp.arange(b) < jnp.round(hp.distill_actor_fraction * b)
             z_hat = jnp.where(from_actor[:, None, None], lat.z, z_hat)
         if spec.learns_u:
-            u_hat = lat.u
+            u_hat, g_hat = lat.u, lat.g
             f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
     zero = jnp.zeros((b,))
-    return Latents(z=z_hat, u=u_hat, logp_z=zero, logp_u=zero, z_log_scale=zero), f_hat
+    lat_hat = Latents(z=z_hat, u=u_hat, logp_z=zero, logp_u=zero, z_log_scale=zero, g=g_hat)
+    if spec.learns_u:
+        f_hat = jax.lax.stop_gradient(latent_adapter_input(spec, lat_hat, f_hat, hp.lambda_inj))
+    return lat_hat, f_hat
 
 
 def distillation_loss_from(spec: AgentSpec, q_lat_params, q_act_params, obs: jax.Array, lat: Latents,
                            f_hat: jax.Array | None, a_hat: jax.Array):
-    """(Q_lat(o, z^, f^) - sg[min_i Q_act_i(o, a^)])^2, a^ = G(o, z^, lambda f^) decoded by the caller.
+    """(Q_lat(o, z^, f^) - sg[Q_act(o, a^)])^2, a^ = G(o, z^, delta^) decoded by the caller.
 
-    Returns (loss summed over Q_lat heads, mean target).
+    The target of head i is Q_act's head i (DSRL, `distill_paired`) or the min over Q_act's
+    heads. f_hat is Q_lat's adapter input (distillation_latents). Returns (loss summed over
+    Q_lat heads, mean target).
     """
+    if spec.distill_paired:
+        q_act = jax.lax.stop_gradient(q_act_values(spec, q_act_params, obs, a_hat))
+        q = q_lat_values(spec, q_lat_params, obs, lat.z, f_hat)
+        chex.assert_equal_shape([q, q_act])
+        return jnp.sum(jnp.mean(jnp.square(q - q_act), axis=1)), jnp.mean(q_act)
     target = jax.lax.stop_gradient(jnp.min(q_act_values(spec, q_act_params, obs, a_hat), axis=0))
     q = q_lat_values(spec, q_lat_params, obs, lat.z, f_hat)
     return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1)), jnp.mean(target)
@@ -592,7 +721,7 @@ def joint_decode(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams
     cat = lambda x, y: None if x is None else jnp.concatenate([x, y], axis=0)  # noqa: E731
     lat = Latents(z=cat(lat_a.z, lat_b.z), u=cat(lat_a.u, lat_b.u), logp_z=cat(lat_a.logp_z, lat_b.logp_z),
                   logp_u=cat(lat_a.logp_u, lat_b.logp_u),
-                  z_log_scale=cat(lat_a.z_log_scale, lat_b.z_log_scale))
+                  z_log_scale=cat(lat_a.z_log_scale, lat_b.z_log_scale), g=cat(lat_a.g, lat_b.g))
     actions = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(mapper_params), hp,
                                jnp.concatenate([obs_a, obs_b], axis=0), lat, inject_mask)
     return actions[:n], actions[n:]
@@ -602,16 +731,27 @@ def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: H
                obs: jax.Array, key):
     """Eq. 10: alpha log pi^z(z | o) - Q_lat(o, z, f), f = A(u); grads to theta and omega.
 
+    With the published adapter Q_lat reads the scaled codes and the adapter penalties are added.
+
     Q_lat's params and alpha are constants here. Returns (loss, (regulariser term,
     entropy-branch log pi)); the regulariser is log pi (paper) or the prior KL estimate.
     """
     actor_params, mapper_params = actor_and_mapper
     lat = actor_latents(spec, actor_params, hp, obs, key)
-    f = adapter_features(spec, mapper_params, lat.u) if spec.learns_u else None
-    q = jnp.min(q_lat_values(spec, jax.lax.stop_gradient(q_lat_params), obs, lat.z, f), axis=0)
+    adapter_in, penalty = None, None
+    if spec.published:  # the adapter codes' gradient is scaled (DLSRL's gradient_scale)
+        lat = lat.replace(u=adapter_lib.scale_gradient(lat.u, spec.adapter.gradient_scale),
+                          g=adapter_lib.scale_gradient(lat.g, spec.adapter.gradient_scale))
+        f = adapter_features(spec, mapper_params, lat.u)
+        adapter_in = latent_adapter_input(spec, lat, f, hp.lambda_inj)
+        penalty = adapter_lib.penalties(spec.adapter, f, lat.u, lat.g)
+    elif spec.learns_u:
+        adapter_in = adapter_features(spec, mapper_params, lat.u)
+    q = jnp.min(q_lat_values(spec, jax.lax.stop_gradient(q_lat_params), obs, lat.z, adapter_in), axis=0)
     reg = lat.regulariser(spec)
     alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))
-    return jnp.mean(alpha * reg - q), (reg, lat.entropy_logp(spec))
+    loss = jnp.mean(alpha * reg - q)
+    return (loss if penalty is None else loss + penalty), (reg, lat.entropy_logp(spec))
 
 
 def regulariser_target(spec: AgentSpec, hp: Hparams) -> jax.Array:
@@ -641,16 +781,26 @@ METRIC_NAMES = ("critic_loss", "distill_loss", "actor_loss", "alpha", "td_target
 
 
 def critic_steps(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
-                 hp: Hparams, gen_params, batch: dict, k_td, k_distill):
+                 hp: Hparams, gen_params, batch: dict, k_td, k_distill, distill: bool = True):
     """Steps 1-2 of an update: TD for the critic on stored chunks, then distillation into Q_lat.
 
     With an action critic (DLSRL), Q_act is trained by TD on (o, a) and Q_lat is distilled from
-    the updated Q_act (Eq. 9); without one (dsrl_sac), Q_lat(o, z) is trained by TD directly.
+    the updated Q_act (Eq. 9) on the same minibatch, unless `distill` is False (DSRL's schedule
+    distils after the iteration's updates instead: distill_step); without one (dsrl_sac),
+    Q_lat(o, z) is trained by TD directly.
     Returns the new params and optimiser states and (critic loss, distillation loss, TD target).
     """
     obs = batch["obs"]
     # 1. TD for the critic acting on stored chunks (Q_act; Q_lat(o, z) for dsrl_sac).
     lat_next = actor_latents(spec, params.actor, hp, batch["next_obs"], k_td)
+    if spec.has_action_critic and not distill:
+        next_actions = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp,
+                                        batch["next_obs"], lat_next, inject_mask)
+        target = td_target_from(spec, params, hp, batch, lat_next, next_actions)
+        c_loss, c_grads = jax.value_and_grad(lambda p: critic_loss(spec, p, batch, target))(params.q_act)
+        q_act, q_act_opt = adam_step(params.q_act, c_grads, opt.q_act, hp.critic_lr)
+        return (params.replace(q_act=q_act), opt.replace(q_act=q_act_opt),
+                (c_loss, jnp.zeros(()), target))
     if spec.has_action_critic:
         lat_hat, f_hat = distillation_latents(spec, params, hp, obs, k_distill)
         # a' = G(o', z', lambda A(u')) and a^ = G(o, z^, lambda f^) in one generator call
@@ -676,9 +826,25 @@ def critic_steps(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt:
     return params, opt, (c_loss, d_loss, target)
 
 
+def distill_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
+                 hp: Hparams, gen_params, obs: jax.Array, key) -> tuple[AgentParams, AgentOptStates, jax.Array]:
+    """One distillation step of Q_lat from Q_act (Eq. 9) on its own minibatch (DSRL's schedule).
+
+    Returns the new params and optimiser states and the distillation loss.
+    """
+    lat_hat, adapter_in = distillation_latents(spec, params, hp, obs, key)
+    a_hat = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, obs,
+                             lat_hat, inject_mask)
+    (d_loss, _), d_grads = jax.value_and_grad(
+        lambda p: distillation_loss_from(spec, p, params.q_act, obs, lat_hat, adapter_in, a_hat),
+        has_aux=True)(params.q_lat)
+    q_lat, q_lat_opt = adam_step(params.q_lat, d_grads, opt.q_lat, hp.critic_lr)
+    return params.replace(q_lat=q_lat), opt.replace(q_lat=q_lat_opt), d_loss
+
+
 def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: AgentOptStates,
                 hp: Hparams, gen_params, batch: dict, key,
-                actor_active=True) -> tuple[AgentParams, AgentOptStates, dict]:
+                actor_active=True, distill: bool = True) -> tuple[AgentParams, AgentOptStates, dict]:
     """Critic TD step, distillation step (not dsrl_sac), actor + mapper step, alpha step, targets.
 
     actor_active (a traced bool): False keeps the actor, mapper and alpha as they
@@ -692,7 +858,7 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
     obs = batch["obs"]
 
     params, opt, (c_loss, d_loss, target) = critic_steps(spec, policy, inject_mask, params, opt, hp,
-                                                         gen_params, batch, k_td, k_distill)
+                                                         gen_params, batch, k_td, k_distill, distill)
 
     # 3. Actor + mapper (Eq. 10), resampled latents.
     (a_loss, (reg, logp)), a_grads = jax.value_and_grad(
@@ -719,8 +885,10 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
 
     delta_abs = jnp.zeros(())
     if spec.learns_u:
-        u = actor_latents(spec, params.actor, hp, obs, k_actor, deterministic=True).u
-        delta_abs = jnp.mean(jnp.abs(hp.lambda_inj * adapter_features(spec, params.mapper, u)))
+        lat = actor_latents(spec, params.actor, hp, obs, k_actor, deterministic=True)
+        f = adapter_features(spec, params.mapper, lat.u)
+        delta_abs = (jnp.mean(jnp.abs(injection_delta(spec, f, hp.lambda_inj, lat.g))) if spec.published
+                     else jnp.mean(jnp.abs(hp.lambda_inj * f)))
     metrics = dict(critic_loss=c_loss, distill_loss=d_loss, actor_loss=a_loss,
                    alpha=jnp.exp(params.log_alpha), td_target_mean=jnp.mean(target),
                    entropy=-jnp.mean(logp), latent_kl=jnp.mean(reg) if spec.prior_kl else jnp.zeros(()),

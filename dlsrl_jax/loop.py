@@ -55,6 +55,7 @@ from dlsrl_jax import algos
 from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax.agent import Hparams
 from dlsrl_jax.algos.interface import Algorithm
+from envs import time_limit
 
 
 @struct.dataclass
@@ -183,6 +184,7 @@ class Programs:
     train_interval: Any  # (state[A], hp[A], gen_params) -> (state[A], metrics[A])
     evaluate: Any  # (state[A], hp[A], gen_params, EvalEpisodes) -> {success, length}: (A, n) each
     evaluate_base: Any  # same, frozen policy: z ~ N(0, I), no injection
+    diagnose: Any = None  # (state[A], hp[A], gen_params) -> {name: (A,)}: the algorithm's diagnostics, or None
 
 
 def _interval_program(cfg: TrainConfig, env, policy, algo):
@@ -207,10 +209,12 @@ def _interval_program(cfg: TrainConfig, env, policy, algo):
                           success=chunk["success"], episode_steps=env_state.info["steps"])
         state = algo.store(state, hp, transition, aux)
         finished = chunk["done"]
+        # an episode that runs on after success (envs/time_limit.py) succeeded if any step did
+        episode_success = env_state.metrics.get("episode_success", chunk["success"])
         env_state = reset_done(env, env_state, k_reset)
         state = state.replace(env_state=env_state, key=key, iteration=state.iteration + 1,
                               env_steps=state.env_steps + n_envs * horizon)
-        stats = dict(episodes=jnp.sum(finished), successes=jnp.sum(finished * chunk["success"]),
+        stats = dict(episodes=jnp.sum(finished), successes=jnp.sum(finished * episode_success),
                      unstable=jnp.sum(chunk["unstable"]))
         return state, stats
 
@@ -310,6 +314,9 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
     if policy.matmul_dtype != cfg.matmul_dtype:  # the same params, another static compute precision
         policy = policy.with_matmul_dtype(cfg.matmul_dtype)
     algo = algos.make(cfg, env, policy)
+    eval_env = env
+    if cfg.episode_end == "time_limit":  # DSRL: training episodes run on after success
+        env = time_limit.RunsToTimeLimit(env)
     n_envs = cfg.num_envs
     horizon = policy.horizon
     iters = cfg.iterations_per_interval(horizon)
@@ -333,7 +340,7 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         """Fresh states; gen_params defaults to the policy's (DPPO copies them into its state)."""
         return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
 
-    evaluate, evaluate_base = _evaluation_programs(env, algo, horizon)
+    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon)
     train_interval = _interval_program(cfg, env, policy, algo)
     return Programs(
         algorithm=algo, iterations_per_interval=iters, warmup_iterations=warmup,
@@ -341,6 +348,8 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         train_interval=jax.jit(train_interval, donate_argnums=(0,)),
         evaluate=evaluate,
         evaluate_base=evaluate_base,
+        diagnose=None if algo.diagnostics is None else
+        jax.jit(jax.vmap(algo.diagnostics, in_axes=(0, 0, None))),
     )
 
 

@@ -28,6 +28,7 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
+from configs import train as config_lib
 from configs.train import INJECTING_ALGOS, TrainConfig
 from dlsrl_jax import distributed
 from dlsrl_jax import agent as agent_lib
@@ -97,19 +98,31 @@ def setting_label(run: AgentRun) -> str:
 
 
 IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft", "inj_ramp_updates": 0.0,
-                              "dppo_microbatch": 0}
+                              "dppo_microbatch": 0, **config_lib.LEGACY_VALUES}
+
+# The published adapter's own settings: they define the computation only with --adapter=published.
+PUBLISHED_ADAPTER_FIELDS = ("latent_critic_input", "gate_max", "gate_logit_scale", "gate_logit_bias",
+                            "feature_scale", "feature_init_std", "control_log_std_init",
+                            *config_lib.TASK_ADAPTER_FIELDS)
 
 
 # The u branch's settings: they define the computation only for an algorithm that injects.
 INJECTION_FIELDS = ("lambda_inj", "inj_ramp_updates", "u_dim", "mapper_width", "mapper_shared_tokens",
-                    "mapper_bound", "inject_blocks")
+                    "mapper_bound", "inject_blocks", "adapter", *PUBLISHED_ADAPTER_FIELDS)
 
 
 def _relevant(identity: dict) -> dict:
-    """An identity without the u branch's settings where its algorithm has no u branch."""
-    if identity.get("algo") in INJECTING_ALGOS:
-        return identity
-    return {k: v for k, v in identity.items() if k not in INJECTION_FIELDS}
+    """An identity without the settings its computation does not read: the u branch's where its
+    algorithm has none, the published adapter's with the plain one, and the distillation count
+    where distillation is not on DSRL's schedule."""
+    drop = set()
+    if identity.get("algo") not in INJECTING_ALGOS:
+        drop.update(INJECTION_FIELDS)
+    if identity.get("adapter", "plain") == "plain":
+        drop.update(PUBLISHED_ADAPTER_FIELDS)
+    if identity.get("distill_schedule", "per_update") == "per_update":
+        drop.add("distill_steps")
+    return {k: v for k, v in identity.items() if k not in drop}
 
 
 def config_identity(cfg: TrainConfig) -> dict:
@@ -208,6 +221,8 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         t0 = time.time()
         states, m = programs.train_interval(states, hp, gen_params)
         ev = programs.evaluate(states, hp, gen_params, episodes)
+        if programs.diagnose is not None:
+            m = {**m, **programs.diagnose(states, hp, gen_params)}
         m, ev, counters = jax.device_get((m, ev, (states.env_steps, states.iteration, states.updates,
                                                    states.nonfinite_iteration)))
         env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)

@@ -1,7 +1,7 @@
 # GPU call (one 10-minute command): the untrained actor's success on the cpu-scale fig4 runs' own
 # reporting and selection episodes (benchmarks/agent_at_init.py, eval mode sample: the level an
 # arm reaches with no update at all, docs/RESULTS.md), for the DSRL and DLSRL run folders of
-# results/fig4-cpu on Can and Lift, beside the Can base policy under the untrained actor's noise
+# results/fig4-cpu_plain on Can and Lift, beside the Can base policy under the untrained actor's noise
 # and the widest noise a bound allows (benchmarks/noise_sensitivity.py --noise). One process per
 # folder, sharing the card; each writes its JSON when done (about 17 min per Can folder on the
 # 2-core CPU). RUNS: space-separated run folders (default: all of them without agent_at_init.json).
@@ -10,7 +10,7 @@
 source benchmarks/gpu/setup.sh || exit 1
 export XLA_PYTHON_CLIENT_MEM_FRACTION=0.1
 T=${AT_INIT_TIMEOUT:-540}
-DEFAULT=$(for d in results/fig4-cpu/{can_mjx,lift_mjx}/{dsrl,dlsrl}/seeds=*; do
+DEFAULT=$(for d in results/fig4-cpu_plain/{can_mjx,lift_mjx}/{dsrl,dlsrl}/seeds=*; do
   [ -f $d/agent_at_init.json ] || echo $d; done)
 for d in ${RUNS:-$DEFAULT}; do
   mkdir -p $OUT/$d

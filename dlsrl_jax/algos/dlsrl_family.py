@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from configs.train import TrainConfig, parse_inject_blocks
+from dlsrl_jax import adapter as adapter_lib
 from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.agent import AgentSpec
@@ -54,7 +55,7 @@ def eval_latents(spec: AgentSpec, params, hp, base, obs, keys, deterministic: bo
         if not spec.learns_u:
             return z, None
         f = agent_lib.adapter_features(spec, params.mapper, lat.u)
-        return z, jnp.where(base, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj)[0])
+        return z, jnp.where(base, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj, lat.g)[0])
 
     return jax.vmap(one)(obs, keys)
 
@@ -70,7 +71,11 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
     updates_fn = replay_updates(spec, policy, inject_mask, cfg.utd, cfg.actor_delay_updates)
 
     def scaled(state, hp):
-        """hp at the current injection scale (the ramp of inj_ramp_updates; constant without)."""
+        """hp whose lambda_inj is the injection scale now: the published adapter's schedule over the
+        chunk transitions collected (dlsrl_jax/adapter.py), or the plain adapter's ramp over updates
+        (inj_ramp_updates; constant without)."""
+        if spec.published:
+            return hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, state.iteration * n_envs))
         return agent_lib.with_injection_scale(hp, state.updates, cfg.actor_delay_updates)
 
     def init(key, hp, gen_params):
@@ -83,17 +88,23 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         hp = scaled(state, hp)
         prior = agent_lib.prior_latents(spec, n_envs, k_prior)
         lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k_lat)
-        z = jnp.where(warm, prior.z, lat.z)
+        prior_z = prior.z if not cfg.initial_noise_clip else jnp.clip(prior.z, -cfg.initial_noise_clip,
+                                                                      cfg.initial_noise_clip)
+        z = jnp.where(warm, prior_z, lat.z)
         delta = None
-        if spec.learns_u:
+        if spec.learns_u:  # the initial rollouts inject nothing (DLSRL: gate code -1, a gate of 1e-4)
             f = agent_lib.adapter_features(spec, state.params.mapper, lat.u)
-            delta = jnp.where(warm, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj))
+            delta = jnp.where(warm, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj, lat.g))
         actions = policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
         return actions, ({} if spec.has_action_critic else {"z": z})
 
     def store(state, hp, transition, aux):
         del hp
         return state.replace(buffer=replay_lib.add_rows(state.buffer, {**replay_row(transition), **aux}))
+
+    def diagnostics(state, hp, gen_params):
+        """How hard the injection pushes the frozen policy, on a replay minibatch (injection_report)."""
+        return injection_report(spec, policy, inject_mask, state, scaled(state, hp), gen_params)
 
     def eval_act(state, hp, gen_params, obs, keys, base):
         z, delta = eval_latents(spec, state.params, scaled(state, hp), base, obs, keys, cfg.eval_mode == "mean")
@@ -104,4 +115,41 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         metric_names=agent_lib.METRIC_NAMES, init=init, act=act, store=store,
         update_due=lambda iteration: iteration >= warmup,
         update=lambda state, hp, gen_params, key: updates_fn(state, scaled(state, hp), gen_params, key),
-        eval_act=eval_act)
+        eval_act=eval_act, diagnostics=diagnostics if spec.learns else None)
+
+
+REPORT_BATCH = 256
+
+
+def injection_report(spec: AgentSpec, policy, inject_mask, state, hp, gen_params) -> dict:
+    """Per-evaluation diagnostics of the actor's latents and the injection, on a replay minibatch.
+
+    runtime_scale (s(t), or lambda_inj at its ramp), noise_saturation (share of |z| > 0.99 m);
+    with a u branch: delta_rms, feature_norm (|tanh(feature_scale f)|, plain: |f|), and per
+    injected block l hidden_rms_block<l>, the RMS of the action-token hidden states at the first
+    denoising step (no injection), with delta_to_hidden_rms their ratio; published adapter:
+    gate_mean, control_saturation, gate_saturation (share of |code| > 0.99). Drawn from a key
+    folded off the state's, so training's random streams are untouched.
+    """
+    key = jax.random.fold_in(state.key, 0x0DE1)
+    k_batch, k_lat = jax.random.split(key)
+    obs = replay_lib.sample_rows(state.buffer, k_batch, REPORT_BATCH)["obs"]
+    lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k_lat)
+    saturated = lambda x, bound=1.0: jnp.mean((jnp.abs(x) > 0.99 * bound).astype(jnp.float32))  # noqa: E731
+    out = dict(runtime_scale=hp.lambda_inj, noise_saturation=saturated(lat.z, hp.noise_magnitude)
+               if spec.learns_z else jnp.zeros(()))
+    if not spec.learns_u:
+        return out
+    f = agent_lib.adapter_features(spec, state.params.mapper, lat.u)
+    delta = agent_lib.injection_delta(spec, f, hp.lambda_inj, lat.g)
+    feature = adapter_lib.bounded_feature(spec.adapter, f) if spec.published else f
+    hidden = policy.action_token_rms(jax.lax.stop_gradient(gen_params), obs, lat.z)
+    blocks = [i for i in range(policy.num_blocks) if inject_mask is None or float(inject_mask[i]) > 0]
+    delta_rms = jnp.sqrt(jnp.mean(jnp.square(delta)))
+    out.update(delta_rms=delta_rms, feature_norm=jnp.mean(jnp.linalg.norm(feature, axis=-1)),
+               delta_to_hidden_rms=delta_rms / jnp.mean(hidden[jnp.asarray(blocks)]),
+               **{f"hidden_rms_block{i}": hidden[i] for i in blocks})
+    if spec.published:
+        out.update(gate_mean=jnp.mean(adapter_lib.gate(spec.adapter, lat.g)), control_saturation=saturated(lat.u),
+                   gate_saturation=saturated(lat.g))
+    return out

@@ -60,6 +60,8 @@ class Algorithm:
         batch); base: unbatched bool, the frozen base policy (z ~ N(0, I) drawn from each
         episode's key, no injection) instead, so every algorithm's base row is the same.
     report(state) -> {name: scalar}: extra metrics.jsonl columns read at the end of an interval.
+    diagnostics(state, hp, gen_params) -> {name: scalar} or None: columns of each evaluation row,
+        computed by their own program after the evaluation (the training program is untouched).
     """
 
     name: str
@@ -73,6 +75,7 @@ class Algorithm:
     update: Callable[..., tuple[Any, dict, Any, Any]]
     eval_act: Callable[..., Any]
     report: Callable[..., dict] = no_report
+    diagnostics: Callable[..., dict] | None = None
 
 
 def replay_row(transition: dict) -> dict:

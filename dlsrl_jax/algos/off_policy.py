@@ -3,7 +3,9 @@
 Shared by the DLSRL family (`dlsrl_family.py`) and JSRL's SAC agent
 (`jsrl.py`): each update draws a uniform minibatch of chunk transitions and
 runs `agent.update_step` (critic TD, distillation where the algorithm has it,
-actor + mapper, temperature, Polyak targets).
+actor + mapper, temperature, Polyak targets). With DSRL's schedule
+(`distill_schedule=after_updates`) the distillation steps follow the K updates,
+each on its own minibatch, instead of one inside each update.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
     stored actions). Returns (state, mean metrics, all losses finite, utd).
     """
 
+    distill_after = spec.has_action_critic and spec.distill_steps_after > 0
+
     def update(state, hp, gen_params, key):
         hp_update = hp if prepare_hparams is None else prepare_hparams(hp)
 
@@ -40,13 +44,31 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
                 batch = prepare_batch(batch)
             active = state.updates + i >= actor_delay_updates
             params, opt, m = agent_lib.update_step(spec, policy, inject_mask, params, opt, hp_update,
-                                                   gen_params, batch, k_update, actor_active=active)
+                                                   gen_params, batch, k_update, actor_active=active,
+                                                   distill=not distill_after)
             m["finite"] = agent_lib.metrics_finite(m).astype(jnp.float32)
             return (params, opt, key), m
 
-        (params, opt, _), ms = jax.lax.scan(one, (state.params, state.opt, key),
-                                            jnp.arange(utd, dtype=jnp.int32))
+        (params, opt, key), ms = jax.lax.scan(one, (state.params, state.opt, key),
+                                              jnp.arange(utd, dtype=jnp.int32))
         finite = jnp.all(ms.pop("finite") > 0)
+        if distill_after:
+            params, opt, d_losses = distillation_steps(state.buffer, params, opt, hp_update, gen_params, key)
+            ms["distill_loss"] = d_losses
+            finite = finite & jnp.all(jnp.isfinite(d_losses))
         return state.replace(params=params, opt=opt), jax.tree.map(jnp.mean, ms), finite, utd
+
+    def distillation_steps(buffer, params, opt, hp, gen_params, key):
+        """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch."""
+        def one(carry, _):
+            params, opt, key = carry
+            key, k_batch, k_distill = jax.random.split(key, 3)
+            obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
+            params, opt, d_loss = agent_lib.distill_step(spec, policy, inject_mask, params, opt, hp, gen_params,
+                                                         obs, k_distill)
+            return (params, opt, key), d_loss
+
+        (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)
+        return params, opt, d_losses
 
     return update

@@ -115,7 +115,7 @@ def run_config(env: str, method: exp_cfg.Method, experiment: exp_cfg.Experiment,
     """The validated TrainConfig of one run (what train.py would resolve from its flags)."""
     overrides = {**experiment.overrides_at(scale), **dict(method.settings)}
     return config_lib.resolve(
-        env, scale.preset, **overrides, algo=method.algo, generator=experiment.generator, seed=seeds[0],
+        env, scale.preset, preset_values=dict(scale.preset_values), **overrides, algo=method.algo, generator=experiment.generator, seed=seeds[0],
         seeds=len(seeds), sweep=method.sweep, eval_seed=eval_seed, out=str(directory),
         checkpoints=True, resume=False)
 

@@ -105,7 +105,18 @@ def load_policy(path: str | pathlib.Path, *, regenerate: str | None = None) -> F
     leaves = jax.tree_util.tree_leaves(params)
     if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
         raise CheckpointError(f"The base-policy checkpoint at {path} holds NaN/inf values.{hint}")
-    return FrozenPolicy(params=params, config=config, metadata=meta.get("metadata", {}))
+    metadata = dict(meta.get("metadata", {}))
+    obs_range = read_obs_range(path)
+    if obs_range is not None:  # the agents' observation normaliser (dlsrl_jax/obs_range.py)
+        metadata["agent_obs_range"] = obs_range
+    return FrozenPolicy(params=params, config=config, metadata=metadata)
+
+
+def read_obs_range(path: pathlib.Path) -> dict | None:
+    """agent_obs_range.json beside a checkpoint (dlsrl_jax/obs_range.py), or None."""
+    from dlsrl_jax import obs_range
+
+    return obs_range.read(path)
 
 
 def load(env_name: str, kind: str, root: str | pathlib.Path | None = None) -> FrozenPolicy:

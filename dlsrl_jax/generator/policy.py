@@ -17,7 +17,8 @@ import jax
 import jax.numpy as jnp
 
 from dlsrl_jax.generator import diffusion, flow, normalizer
-from dlsrl_jax.generator.transformer import Params, TransformerConfig, init_transformer
+from dlsrl_jax.generator.transformer import (NUM_CONTEXT_TOKENS, Params, TransformerConfig, init_transformer,
+                                             transformer_hidden_states)
 
 KINDS = ("diffusion", "flow")
 DEFAULT_NUM_SAMPLE_STEPS = {"diffusion": 8, "flow": 10}
@@ -163,6 +164,25 @@ class FrozenPolicy:
         actions = jnp.clip(normalizer.unnormalize_actions(stats, x0), -1.0, 1.0)
         chex.assert_shape(actions, (obs.shape[0], self.horizon, self.action_dim))
         return actions
+
+    def action_token_rms(self, params: Params, obs: jax.Array, z: jax.Array) -> jax.Array:
+        """(num_blocks,) RMS of the action-token hidden states after each block, no injection.
+
+        At the sampler's first step (x = z at the first DDIM timestep, or flow time 0): the
+        scale that an injected delta is added to (Eq. 8), in the generator's own units.
+        """
+        params = jax.lax.stop_gradient(params)
+        obs_n = normalizer.normalize_obs(params["normalizer"], obs.astype(jnp.float32))
+        cfg = self.config
+        if cfg.kind == "diffusion":
+            t0 = float(diffusion.ddim_timesteps(cfg.num_train_steps, cfg.num_sample_steps)[0])
+        else:
+            t0 = 0.0
+        _, per_block = transformer_hidden_states(params["net"], cfg.net, obs_n, z.astype(jnp.float32),
+                                                 jnp.full((obs.shape[0],), t0), return_all=True,
+                                                 inject=False)
+        action = per_block[:, :, NUM_CONTEXT_TOKENS:, :]
+        return jnp.sqrt(jnp.mean(jnp.square(action), axis=(1, 2, 3)))
 
     def loss(self, net_params: Params, obs_normalized: jax.Array,
              actions_normalized: jax.Array, key: chex.PRNGKey) -> jax.Array:
