@@ -19,17 +19,19 @@ source benchmarks/gpu/setup.sh || exit 1
 : "${EXP:?set EXP to one of fig4, fig6, fig7, table1}"
 T=${TRAIN_TIMEOUT:-540}
 SCALE=${SCALE:-gpu}
-DIR=gpu_runs/$EXP-$SCALE
+# DIR: the experiment folder; a tracked one (results/<EXP>-<SCALE>) travels with the tree, so a
+# call on a fresh machine skips the runs an earlier call finished and brought back.
+DIR=${DIR:-gpu_runs/$EXP-$SCALE}
 ARGS=(--scale=$SCALE --out=$DIR --no-progress)
 for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
 [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
 ARGS+=(--agents-per-program=${AGENTS:-20})
-mkdir -p gpu_runs
+mkdir -p gpu_runs "$DIR"
 python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | grep -v -i warp
 timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.log 2>&1
 echo "experiment command exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
 grep -v -i warp $OUT/experiment.log | tail -n 20
 python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | grep -v -i warp | tail -n 30
-tar -cf $OUT/experiment.tar --exclude=checkpoints -C gpu_runs $EXP-$SCALE
+tar -cf $OUT/experiment.tar --exclude=checkpoints -C "$(dirname "$DIR")" "$(basename "$DIR")"
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
 ls -la $OUT
