@@ -86,7 +86,7 @@ def noise_sampler(kind: str, bound: float | None):
     if kind == "tanh":
         def untrained_actor(key, shape):
             zero = jnp.zeros(shape)
-            return agent._squashed_gaussian(key, zero, zero, jnp.float32(bound), False)[0]
+            return agent._squashed_gaussian(key, zero, zero, jnp.float32(bound), False, -5.0)[0]
         return untrained_actor
     if kind == "uniform":
         return lambda key, shape: jax.random.uniform(key, shape, minval=-bound, maxval=bound)

@@ -24,14 +24,20 @@ def policy():
     return tiny_policy(OBS)
 
 
+# The plain adapter and DSRL-NA's earlier settings (what these tests were written on); the
+# published adapter and DSRL-NA's published details have their tests in tests/test_published.py.
+PLAIN = dict(adapter="plain", discount_mode="step", distill_pairing="min", log_std_min=-5.0)
+
+
 def _spec(policy, algo, **overrides):
     cfg = TrainConfig(algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
-                      **overrides)
+                      **{**PLAIN, **overrides})
     return A.spec_from_config(cfg, policy)
 
 
 def _hp(**kw):
-    return A.hparams_from_dict({**TrainConfig().float_hparams(), **kw})
+    # the noise bound these tests were written on (DSRL-NA's is 1, tests/test_published.py)
+    return A.hparams_from_dict({**TrainConfig().float_hparams(), "noise_magnitude": 2.5, **kw})
 
 
 def _batch(spec, key):
@@ -155,7 +161,7 @@ def test_zero_injection_is_the_frozen_policy(policy, overrides):
 def test_squashed_gaussian_log_density():
     """log p(z) of z = m tanh(x), x ~ N(mu, (e^log_std / m)^2): change of variables, checked directly."""
     mean, log_std, m = jnp.array([[0.3, -1.2]]), jnp.array([[-0.5, 0.2]]), 2.0
-    z, logp = A._squashed_gaussian(jax.random.PRNGKey(0), mean, log_std, jnp.float32(m), False)
+    z, logp = A._squashed_gaussian(jax.random.PRNGKey(0), mean, log_std, jnp.float32(m), False, -5.0)
     x = jnp.arctanh(z / m)
     s = jnp.exp(log_std) / m  # pre-tanh std: a zero net output gives z ~ N(0, 1) near 0
     direct = jnp.sum(-0.5 * ((x - mean) / s) ** 2 - jnp.log(s) - 0.5 * math.log(2 * math.pi)

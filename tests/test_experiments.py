@@ -68,31 +68,31 @@ def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
     assert runner.expected_seconds(fig7, no_eval_times) == pytest.approx(2 * 4 * 80_000 / lift_rate)
 
 
-def test_departures_revert_one_preset_value_each(tmp_path):
-    """Each departures arm is the cpu preset with its named fields at the paper's values, nothing else."""
+def test_departures_add_one_earlier_departure_each(tmp_path):
+    """Each departures arm is the authors' settings (the cpu preset) with its named fields changed, nothing else."""
     cpu = exp_cfg.SCALES["cpu"]
     experiment = exp_cfg.EXPERIMENTS["departures"]
     plan = {r.method: r.config for r in plan_lib.make_plan(
         experiment, cpu, tmp_path, envs=("lift_mjx",), methods=list(experiment.methods), seeds=3, eval_seed=0)}
-    preset = plan["dlsrl"]
-    assert preset.steps == 40_000 and preset.eval_every == 20_000  # the experiment's cpu budget
-    assert (preset.mapper_bound, preset.latent_regulariser, preset.tau) == ("tanh", "prior_kl", 0.05)
-    # the cpu scale pins the alpha_lr its committed runs were made with; train.py's cpu preset took DSRL's
-    assert preset.alpha_lr == 1e-2 and config_lib.resolve("lift_mjx", "cpu", algo="dlsrl").alpha_lr == 3e-4
-    reverted = {"dlsrl_unbounded": {"mapper_bound": "none"},
-                "dlsrl_entropy": {"latent_regulariser": "entropy"},  # DSRL's target 0 (the preset's unused one)
-                "dlsrl_no_warmup": {"actor_delay_updates": 0}, "dlsrl_tau": {"tau": 0.005},
-                "dlsrl_critic_lr": {"critic_lr": 3e-4}, "dlsrl_alpha_lr": {"alpha_lr": 3e-4}}
-    paper = TrainConfig()  # TrainConfig's defaults are the paper's / DSRL's values
-    for name, fields in reverted.items():
-        changed = {f.name: getattr(plan[name], f.name) for f in dataclasses.fields(preset)
-                   if getattr(plan[name], f.name) != getattr(preset, f.name) and f.name != "out"}
-        assert changed == fields and all(getattr(paper, k) == v for k, v in fields.items()), name
-    assert plan["dlsrl_entropy"].target_entropy == paper.target_entropy == 0.0
-    # other experiments keep the scale's budget
-    fig4 = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], cpu, tmp_path, envs=("lift_mjx",), methods=["dlsrl"],
-                              seeds=3, eval_seed=0)
-    assert fig4[0].config.steps == 80_000
+    faithful = plan["dlsrl"]
+    assert faithful.steps == 80_000 and faithful.eval_every == 20_000  # the whole budget, not 40k
+    assert (faithful.adapter, faithful.latent_regulariser, faithful.tau, faithful.actor_delay_updates) == (
+        "published", "entropy", 0.005, 0)
+    assert faithful == dataclasses.replace(config_lib.resolve("lift_mjx", "cpu", algo="dlsrl", seed=faithful.seed,
+                                                              out=faithful.out, checkpoints=True))
+    added = {"dlsrl_prior_kl": {"latent_regulariser": "prior_kl", "target_kl": 1.2},
+             "dlsrl_tau_0.05": {"tau": 0.05}, "dlsrl_critic_warmup": {"actor_delay_updates": 1000},
+             "dlsrl_plain_tanh": {"adapter": "plain", "mapper_bound": "tanh", "lambda_inj": 0.005}}
+    for name, fields in added.items():
+        changed = {f.name: getattr(plan[name], f.name) for f in dataclasses.fields(faithful)
+                   if getattr(plan[name], f.name) != getattr(faithful, f.name) and f.name != "out"}
+        assert changed == fields, name
+    # the earlier study runs on the earlier preset, at its 40k budget
+    plain = {r.method: r.config for r in plan_lib.make_plan(
+        exp_cfg.EXPERIMENTS["departures_plain"], exp_cfg.SCALES["cpu_plain"], tmp_path, envs=("lift_mjx",),
+        methods=["dlsrl", "dlsrl_tau"], seeds=3, eval_seed=0)}
+    assert plain["dlsrl"].steps == 40_000 and plain["dlsrl"].adapter == "plain" and plain["dlsrl"].tau == 0.05
+    assert plain["dlsrl_tau"].tau == 0.005
 
 
 def test_plans_keep_the_seed_groups_already_on_disk(tmp_path):
@@ -221,7 +221,7 @@ def test_tables_and_figure_from_synthetic_metrics(tmp_path):
 
 def test_selection_table_of_departures_reads_the_selection_episodes(tmp_path):
     """The choice of a setting reads selection success, which the reporting numbers do not decide."""
-    plan = _plan(tmp_path, name="departures", methods=("base", "dlsrl", "dlsrl_tau"), seeds=1)
+    plan = _plan(tmp_path, name="departures", methods=("base", "dlsrl", "dlsrl_tau_0.05"), seeds=1)
     _write_synthetic(plan[0], {0: 0.4}, selection_by_step={0: 0.4})
     _write_synthetic(plan[1], {0: 0.4, 96: 0.6}, selection_by_step={0: 0.4, 96: 0.8})
     _write_synthetic(plan[2], {0: 0.4, 96: 0.9}, selection_by_step={0: 0.4, 96: 0.4})  # better reporting
@@ -229,12 +229,12 @@ def test_selection_table_of_departures_reads_the_selection_episodes(tmp_path):
     summary = json.loads(paths["summary"].read_text())
     arms = {a["label"]: a for a in summary["arms"]}
     assert arms["dlsrl"]["selection_at_last_budget"]["value"] == pytest.approx(0.8)
-    assert arms["dlsrl_tau"]["selection_at_last_budget"]["per_seed"] == [pytest.approx(0.4)]
-    comp = {c["arm"]: c for c in summary["comparisons"]}["dlsrl_tau"]
+    assert arms["dlsrl_tau_0.05"]["selection_at_last_budget"]["per_seed"] == [pytest.approx(0.4)]
+    comp = {c["arm"]: c for c in summary["comparisons"]}["dlsrl_tau_0.05"]
     assert comp["selection_at_last_budget"][0] == pytest.approx(-0.4)
     assert comp["success_at_last_budget"][0] == pytest.approx(0.3)
     table = paths["table"].read_text()
-    assert "| dlsrl_tau | 40.0 [" in table and "-40.0 [" in table and table.rstrip().endswith("| yes |")
+    assert "| dlsrl_tau_0.05 | 40.0 [" in table and "-40.0 [" in table and table.rstrip().endswith("| yes |")
     fig4 = outputs.write_outputs(exp_cfg.EXPERIMENTS["fig4"], TINY, plan[:2], tmp_path / "f", eval_seed=0)
     assert "selection success" not in fig4["table"].read_text()  # only experiments that choose settings
 
@@ -304,7 +304,7 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
 
 
 def test_bad_commands_are_clear_errors(capsys):
-    for argv, message in ((["fig5"], "unknown experiment 'fig5'; allowed: ['departures', 'fig4', 'fig6', 'fig7', "
+    for argv, message in ((["fig5"], "unknown experiment 'fig5'; allowed: ['departures', 'departures_plain', 'fig4', 'fig6', 'fig7', "
                                        "'table1']"),
                           (["departures", "--scale=gpu"], "departures does not run at --scale=gpu; allowed: ['cpu', 'smoke']"),
                           (["fig4", "--scale=tpu"], "unknown scale 'tpu'"),

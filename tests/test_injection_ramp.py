@@ -44,7 +44,8 @@ def test_the_agent_acts_at_the_ramped_scale():
     """Before the actor's first update a ramped agent acts as with lambda_inj = 0; after the ramp, as
     with the constant lambda_inj (collection and evaluation read the same scale)."""
     env, policy = shared_env(), shared_policy()
-    cfg = tiny_config(lambda_inj=0.5, inj_ramp_updates=100.0, actor_delay_updates=10, mapper_bound="none")
+    cfg = tiny_config(lambda_inj=0.5, inj_ramp_updates=100.0, actor_delay_updates=10, mapper_bound="none",
+                      adapter="plain")  # the ramp over updates is the plain adapter's
     algo = dlsrl_family.make(cfg, env, policy)
     hp = A.hparams_from_dict(cfg.float_hparams())
     params, opt, buffer, algo_state = algo.init(jax.random.PRNGKey(0), hp, policy.params)

@@ -86,7 +86,9 @@ def tiny_policy(obs_dim: int = 6, kind: str = "diffusion", seed: int = 0):
     head = params["net"]["head"]
     kernel = 0.1 * jax.random.normal(jax.random.PRNGKey(seed + 1), head["kernel"].shape)
     net = {**params["net"], "head": {**head, "kernel": kernel}}
-    return dataclasses.replace(policy, params={**params, "net": net})
+    # the agents' observation range, as a shipped policy's agent_obs_range.json gives it
+    obs_range = {"low": [-2.0] * obs_dim, "high": [2.0] * obs_dim}
+    return dataclasses.replace(policy, params={**params, "net": net}, metadata={"agent_obs_range": obs_range})
 
 
 @functools.lru_cache(maxsize=None)
@@ -108,7 +110,7 @@ def tiny_config(**overrides) -> TrainConfig:
     base = dict(env="lift_mjx", algo="dlsrl", preset="cpu", num_envs=4, utd=2, batch_size=8,
                 buffer_size=256, initial_random_iterations=2, hidden_width=16, hidden_layers=1,
                 mapper_width=8, u_dim=4, eval_every=32, eval_episodes=6, selection_episodes=4, steps=96,
-                mapper_bound="tanh")
+                distill_steps=2, adapter_warmup=0, adapter_ramp=16)
     base.update(overrides)
     return validate(TrainConfig(**base))
 

@@ -104,7 +104,8 @@ def test_bfloat16_ddim_chunk_within_tolerance(actions, inj):
 @pytest.fixture(scope="module")
 def agent_setup(policies):
     """A dlsrl agent at the cpu preset's MLP size (2 x 256), its params, a batch and TD targets."""
-    spec32 = A.spec_from_config(TrainConfig(algo="dlsrl", hidden_width=256, hidden_layers=2, batch_size=BATCH),
+    spec32 = A.spec_from_config(TrainConfig(algo="dlsrl", hidden_width=256, hidden_layers=2, batch_size=BATCH,
+                                            obs_normalization="none"),
                                 policies["default"])
     spec16 = dataclasses.replace(spec32, matmul_dtype="bfloat16")
     hp = A.hparams_from_dict(TrainConfig().float_hparams())

@@ -16,8 +16,8 @@ TINY_FLAGS = ["--preset=cpu", "--num-envs=4", "--utd=2", "--batch-size=8", "--bu
               "--initial-random-iterations=2", "--hidden-width=16", "--hidden-layers=1", "--mapper-width=8",
               "--u-dim=4", "--eval-every=32", "--eval-episodes=6", "--selection-episodes=4", "--steps=96",
               "--no-progress",
-              # tiny_config() keeps the paper's regulariser and no critic warm-up
-              "--latent-regulariser=entropy", "--actor-delay-updates=0"]
+              # tiny_config()'s adapter schedule: on after 16 chunk transitions
+              "--adapter-warmup=0", "--adapter-ramp=16"]
 
 
 @pytest.fixture
@@ -42,7 +42,7 @@ def test_help_lists_every_option_with_its_default(capsys):
                  "--inject-blocks", "--generator", "--eval-every", "--eval-episodes", "--out", "--resume",
                  "--sweep", "--preset"):
         assert flag in text
-    assert "gpu: 0.06, cpu: 0.005" in text and "default: lift_mjx" in text and f"gpu: 50, cpu: {presets.PRESETS['cpu']['num_envs']}" in text
+    assert "lift_mjx: 10000, can_mjx: 5000" in text and "--adapter" in text and "default: lift_mjx" in text and f"gpu: 50, cpu: {presets.PRESETS['cpu']['num_envs']}" in text
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -84,8 +84,10 @@ def test_inject_blocks_checked_against_the_generator(nothing_compiles, monkeypat
 def test_adapter_and_evaluation_flags_reach_the_config():
     parse = lambda argv: train.config_from_args(train.build_parser().parse_args(argv))  # noqa: E731
     cpu, gpu = parse(["--preset=cpu"]), parse(["--preset=gpu"])
-    assert cpu.mapper_bound == "tanh" and gpu.mapper_bound == "none"  # gpu keeps the paper's f
+    assert cpu.adapter == gpu.adapter == "published" and cpu.mapper_width == gpu.mapper_width == 128
     assert cpu.mapper_shared_tokens and gpu.mapper_shared_tokens
+    plain = parse(["--preset=cpu", "--adapter=plain", "--discount-mode=step", "--adapter-ramp=7"])
+    assert (plain.adapter, plain.discount_mode, plain.adapter_ramp) == ("plain", "step", 7)
     flags = parse(["--preset=cpu", "--mapper-bound=none", "--per-token-features", "--eval-seed=9",
                    "--selection-episodes=0"])
     assert (flags.mapper_bound, flags.mapper_shared_tokens, flags.eval_seed, flags.selection_episodes) == (
@@ -96,16 +98,18 @@ def test_adapter_and_evaluation_flags_reach_the_config():
 def test_presets_tasks_and_overrides():
     gpu = config_lib.resolve("can_mjx", "gpu")
     assert (gpu.hidden_width, gpu.hidden_layers, gpu.batch_size, gpu.num_envs) == (2048, 3, 256, 50)
-    assert gpu.utd == tasks.TASKS["can_mjx"].utd == 20 and gpu.initial_random_iterations == 1501
+    # DLSRL's published runs: UTD 10, 1,501 initial iterations, 400,000 online chunk transitions
+    assert gpu.utd == tasks.TASKS["can_mjx"].utd == 10 and gpu.initial_random_iterations == 1501
+    assert gpu.steps == (1501 * 50 + 400_000) * 4 and gpu.critic_effect_scale == 100.0
     sq = config_lib.resolve("square_mjx", "gpu")
-    assert sq.discount == 0.999 and sq.initial_random_iterations == 2001
+    assert sq.discount == 0.99 and sq.initial_random_iterations == 1501 and sq.critic_effect_scale == 20.0
     cpu = config_lib.resolve("lift_mjx", "cpu", utd=7, lambda_inj=0.03)
     assert cpu.hidden_width == presets.PRESETS["cpu"]["hidden_width"] and cpu.utd == 7
     assert cpu.lambda_inj == 0.03 and cpu.discount == 0.99
     assert config_lib.resolve("lift_mjx", "auto").preset == presets.auto_preset() == "cpu"  # no GPU here
     d = config_lib.TrainConfig()
-    assert (d.lambda_inj, d.actor_lr, d.tau, d.init_alpha, d.target_entropy, d.u_dim) == (
-        0.06, 3e-4, 0.005, 1.0, 0.0, 16)
+    assert (d.lambda_inj, d.actor_lr, d.tau, d.init_alpha, d.target_entropy, d.u_dim, d.noise_magnitude) == (
+        0.03, 3e-4, 0.005, 1.0, 0.0, 16, 1.0)
     back = config_lib.TrainConfig.from_json(json.loads(json.dumps(
         config_lib.resolve("lift_mjx", "cpu", sweep=config_lib.parse_sweep(["tau=0.01,0.02"])).to_json())))
     assert back.sweep == (("tau", (0.01, 0.02)),)
