@@ -256,6 +256,29 @@ def load_base_policy(cfg: config_lib.TrainConfig):
     return sweep.load_base_policy(cfg)
 
 
+def best_row(rows: list[dict]) -> dict | None:
+    """The evaluation `checkpoints/best` holds: the first with the highest selection success (sweep._save_if_best)."""
+    best = None
+    for row in rows[1:]:
+        score = row.get("selection_success_rate")
+        if score is not None and (best is None or score > best["selection_success_rate"]):
+            best = row
+    return best
+
+
+def closing_line(cfg: config_lib.TrainConfig, agent, rows: list[dict], wall_time: float) -> str:
+    """One agent's result: the base policy, the final policy and checkpoints/best, each on the reporting episodes."""
+    base, final = rows[0]["success_rate"], rows[-1]["success_rate"]
+    text = (f"{agent.name}: base {100 * base:.0f}% -> final {100 * final:.0f}% on {cfg.eval_episodes} reporting "
+            f"episodes (eval seed {cfg.eval_seed}), {rows[-1]['env_steps']} env steps")
+    best = best_row(rows)
+    if best is not None:
+        text += (f"; checkpoints/best (chosen on {cfg.selection_episodes} selection episodes: "
+                 f"{100 * best['selection_success_rate']:.0f}% at {best['env_steps']} env steps) "
+                 f"{100 * best['success_rate']:.0f}% on the reporting ones")
+    return text + f", {wall_time:.0f} s -> {agent.directory}"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -304,11 +327,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     for a in result.agents:
-        rows = result.rows[a.name]
-        base, final = rows[0]["success_rate"], rows[-1]["success_rate"]
-        print(f"{a.name}: base {100 * base:.0f}% -> final {100 * final:.0f}% on {cfg.eval_episodes} reporting "
-              f"episodes (eval seed {cfg.eval_seed}), {rows[-1]['env_steps']} env steps, "
-              f"{result.wall_time:.0f} s -> {a.directory}")
+        print(closing_line(cfg, a, result.rows[a.name], result.wall_time))
     print(f"throughput: {result.env_steps_per_second:.0f} env steps/s (all agents, incl. evaluation)")
     return 0
 

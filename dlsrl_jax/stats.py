@@ -176,6 +176,14 @@ def fluctuation(success: np.ndarray) -> float:
     return float(np.mean(np.abs(np.diff(per_seed, axis=1)))) if per_seed.shape[1] > 1 else float("nan")
 
 
+def fall_after_peak(success: np.ndarray) -> float:
+    """Peak of the mean curve (success (S, P, E), over seeds and episodes) minus its lowest value after
+    the peak: how far a setting falls back once it got best (0 for a curve that never falls)."""
+    curve = np.mean(success, axis=(0, 2))
+    peak = int(np.argmax(curve))
+    return float(curve[peak] - np.min(curve[peak:]))
+
+
 def curve_at_budget(steps, budget: float) -> Callable[[np.ndarray], float]:
     """statistic(success (S, P, E)): the mean curve over seeds and episodes, at `budget`."""
     return lambda success: float(at_budget(steps, np.mean(success, axis=(0, 2)), budget))

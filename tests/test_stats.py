@@ -92,3 +92,10 @@ def test_curve_statistics_and_errors():
         stats.bootstrap(stats.mean_of, [[np.zeros((1, 3))], [np.zeros((1, 4))]])
     with pytest.raises(ValueError, match="level"):
         stats.percentile_interval(np.zeros(3), 1.5)
+
+
+def test_fall_after_the_peak_reads_the_whole_curve():
+    # one seed, 4 evaluations of 2 episodes: 0.5 -> 1.0 (peak) -> 0.5 -> 1.0
+    success = np.asarray([[[0, 1], [1, 1], [0, 1], [1, 1]]], float)
+    assert stats.fall_after_peak(success) == 0.5
+    assert stats.fall_after_peak(np.asarray([[[0, 0], [0, 1], [1, 1]]], float)) == 0.0  # never falls

@@ -125,6 +125,7 @@ def test_cli_run_end_to_end(monkeypatch, tmp_path, capsys):
     assert train.main(TINY_FLAGS + [f"--out={out}"]) == 0
     printed = capsys.readouterr().out
     assert "base" in printed and "final" in printed and "env steps/s" in printed
+    assert "checkpoints/best (chosen on 4 selection episodes" in printed and "on the reporting ones" in printed
     rows = io_lib.read_metrics(out / "metrics.jsonl")
     assert [r["env_steps"] for r in rows] == [0, 32, 64, 96]
     saved = json.loads((out / "config.json").read_text())["config"]

@@ -5,7 +5,8 @@ at the env-step budgets, the normalised area under the success curve up to the
 last budget, the fluctuation between consecutive evaluations, and at the last
 evaluation success and mean episode length (all episodes, successful ones only),
 each with its per-seed values; success on the selection episodes at the last
-budget (for choosing settings, never reported as a result). Per comparison (arm
+budget (for choosing settings, never reported as a result), and the fall after the
+peak (the mean curve's peak minus its lowest value after it) on both families. Per comparison (arm
 vs reference arm on one task): paired differences, and for episode lengths the
 relative reduction.
 The frozen base policy is one evaluation; as a curve it is constant.
@@ -66,6 +67,10 @@ def arm_summary(arm: Arm, budgets: list[float]) -> dict:
     has_selection = arm.selection is not None and reached(arm, last)
     out["selection_at_last_budget"] = est(_success_at(arm, last), arm.selection) if has_selection else None
     out["fluctuation"] = None if arm.is_base or arm.steps.size < 2 else est(stats.fluctuation, arm.success)
+    # judged over the whole budget: how far the curve falls after its peak (reporting; selection)
+    out["fall_after_peak"] = None if arm.is_base else est(stats.fall_after_peak, arm.success)
+    out["selection_fall_after_peak"] = est(stats.fall_after_peak, arm.selection) if has_selection and \
+        not arm.is_base else None
     out.update({name: est(fn, arm.success, arm.length) for name, fn in FINAL_STATISTICS.items()})
     return out
 

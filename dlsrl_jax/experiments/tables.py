@@ -45,11 +45,12 @@ def curves_table(env: str, arms: list[dict], budgets: list[float]) -> list[str]:
     """Success at the budgets, AUC and fluctuation, one row per arm of `env`."""
     cols = " | ".join(f"success at {int(b):,}" for b in budgets)
     lines = [f"| arm | seeds x episodes | {cols} | AUC 0-{int(budgets[-1]):,} | fluctuation | "
-             "final, per seed |", "|" + " --- |" * (len(budgets) + 5)]
+             "fall after the peak | final, per seed |", "|" + " --- |" * (len(budgets) + 6)]
     for a in arms:
         cells = " | ".join(_pct(a["at_budget"][str(int(b))]) for b in budgets)
         fluct = "-" if a["fluctuation"] is None else _pct(a["fluctuation"])
-        lines.append(f"| {a['label']} | {_seeds(a)} | {cells} | {_pct(a['auc'])} | {fluct} | "
+        fall = "-" if a.get("fall_after_peak") is None else _pct(a["fall_after_peak"])
+        lines.append(f"| {a['label']} | {_seeds(a)} | {cells} | {_pct(a['auc'])} | {fluct} | {fall} | "
                      f"{_per_seed(a['success'])} |")
     return lines
 
@@ -82,14 +83,16 @@ def comparisons_table(comparisons: list[dict], lengths: bool) -> list[str]:
 def selection_table(arms: list[dict], comparisons: list[dict], budget: float) -> list[str]:
     """Success on the selection episodes at the last budget: what a choice of settings reads."""
     versus = {c["arm"]: c for c in comparisons}
-    lines = [f"| arm | selection success at {int(budget):,} | per seed | vs reference (points) | "
-             "reference ahead |", "| --- | --- | --- | --- | --- |"]
+    lines = [f"| arm | selection success at {int(budget):,} | per seed | fall after the peak | "
+             "vs reference (points) | reference ahead |", "| --- | --- | --- | --- | --- | --- |"]
     for a in arms:
         est, c = a.get("selection_at_last_budget"), versus.get(a["label"], {})
         diff = c.get("selection_at_last_budget")
         ahead = "-" if diff is None else ("yes" if diff[0] < 0 else "no")
         vs = "-" if diff is None else f"{_triple_pct(diff)} vs {c['reference']}"
-        lines.append(f"| {a['label']} | {_pct(est)} | {'-' if est is None else _per_seed(est)} | {vs} | {ahead} |")
+        fall = a.get("selection_fall_after_peak")
+        lines.append(f"| {a['label']} | {_pct(est)} | {'-' if est is None else _per_seed(est)} | {_pct(fall)} | "
+                     f"{vs} | {ahead} |")
     return lines
 
 
