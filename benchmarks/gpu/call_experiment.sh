@@ -15,8 +15,18 @@
 # AGENTS sets --agents-per-program (default 20, the gpu scale's, at either scale: the cpu scale's
 # one seed per program suits the 2-core CPU, not the card; fewer agents reach their first
 # checkpoint sooner, which matters when the machine may be taken back).
+# PROFILE=<env> first profiles one gpu-preset training iteration on that task
+# (benchmarks/profile_update.py: the parts' times, kernel counts and a jax.profiler trace), for at
+# most PROFILE_TIMEOUT seconds (default 200); it returns profile.json and trace.tgz. EXP= alone
+# (empty) runs only the profile.
 source benchmarks/gpu/setup.sh || exit 1
-: "${EXP:?set EXP to one of fig4, fig6, fig7, table1}"
+if [ -n "${PROFILE:-}" ]; then
+  timeout ${PROFILE_TIMEOUT:-200} python3 benchmarks/profile_update.py --preset=gpu --env=$PROFILE \
+    --json=$OUT/profile.json --trace=/tmp/trace 2>&1 | grep -v -i warp | tail -n 5
+  echo "profile exit status $? after $SECONDS s"
+  [ -d /tmp/trace ] && tar -czf $OUT/trace.tgz -C /tmp trace
+fi
+[ -z "${EXP:-}" ] && exit 0
 T=${TRAIN_TIMEOUT:-540}
 SCALE=${SCALE:-gpu}
 # DIR: the experiment folder; a tracked one (results/<EXP>-<SCALE>) travels with the tree, so a

@@ -1,0 +1,179 @@
+"""Where one training iteration's time goes, at a preset's scale (run by hand or by a GPU call; not a test).
+
+Each part is its own jitted program, timed as the median of `--repeats` calls after compilation,
+on random replay rows and the shipped generator:
+
+  iteration     one iteration's learning: UTD updates (TD, actor, alpha, targets), then the
+                distillation steps (DSRL's schedule), i.e. what `algos.off_policy.replay_updates` runs
+  update        one update_step without distillation (TD + actor + alpha + Polyak)
+  distill       one distillation step (its decode, Q_act, Q_lat's loss, gradient and Adam step)
+  decode        one generator decode of a minibatch (K DDIM steps of the Transformer)
+  critic        Q_act's TD loss, gradient and Adam step (target given)
+  latent_critic Q_lat's distillation loss, gradient and Adam step (decoded actions given)
+  actor         the actor + mapper loss, gradient and Adam step
+  collection    one iteration's acting and env steps: the actor, the decode and H MJX steps of
+                every training env
+
+It also counts the kernels XLA emits for `iteration` and `update` (fusions, custom calls such
+as cuBLAS matmuls, copies: on a GPU each is about one launch) and, with --trace DIR, writes a
+jax.profiler trace of a few `iteration` calls (open it with xprof / TensorBoard's profile plugin).
+
+    python benchmarks/profile_update.py --preset=gpu --env=can_mjx --json=profile.json --trace=/tmp/trace
+    python benchmarks/profile_update.py --preset=cpu --env=lift_mjx
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+sys.path.insert(0, ".")
+
+from configs import train as config_lib  # noqa: E402
+
+
+def median_ms(fn, args, repeats: int) -> float:
+    for _ in range(3):
+        jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return round(1e3 * statistics.median(times), 3)
+
+
+def kernel_counts(jitted, args) -> dict:
+    """Kernels in the optimised HLO: fusions, custom calls (cuBLAS / cuDNN), copies, loops."""
+    text = jitted.lower(*args).compile().as_text()
+    ops = re.findall(r"=\s*\S+\s+(fusion|custom-call|copy|while|all-reduce|convolution|dot)\(", text)
+    counts = {k: ops.count(k) for k in ("fusion", "custom-call", "copy", "while", "dot")}
+    counts["total"] = sum(counts.values())
+    return counts
+
+
+def setup(cfg, policy):
+    """The DLSRL family's algorithm, one agent's fresh state with a filled replay, and its hparams."""
+    import envs
+    from dlsrl_jax import agent as A
+    from dlsrl_jax import loop as loop_lib
+
+    env = envs.make(cfg.env)
+    programs = loop_lib.build_programs(cfg, env, policy)
+    hp = A.stack_hparams([cfg.float_hparams()])
+    states = programs.init(loop_lib.agent_keys([0]), hp)
+    state = loop_lib.slice_agent(states, 0)
+    buf = state.buffer
+    key = jax.random.PRNGKey(7)
+    data = {k: jax.random.normal(jax.random.fold_in(key, i), v.shape).clip(-1, 1)
+            for i, (k, v) in enumerate(buf.data.items())}
+    data["terminal"] = jnp.zeros_like(data["terminal"])
+    data["discount_steps"] = jnp.full_like(data["discount_steps"], float(policy.horizon))
+    state = state.replace(buffer=buf.replace(data=data, size=jnp.asarray(buf.capacity, jnp.int32)))
+    return env, programs, loop_lib.slice_agent(hp, 0), state
+
+
+def part_programs(cfg, policy, env, programs, hp, state):
+    from dlsrl_jax import agent as A
+    from dlsrl_jax import replay as replay_lib
+    from dlsrl_jax.algos import dlsrl_family
+
+    algo = programs.algorithm
+    spec = A.spec_from_config(cfg, policy)
+    gen = policy.params
+    key = jax.random.PRNGKey(3)
+    batch = replay_lib.sample_rows(state.buffer, key, cfg.batch_size)
+    params, opt = state.params, state.opt
+    lat = A.actor_latents(spec, params.actor, hp, batch["obs"], key)
+    lat_hat, adapter_in = A.distillation_latents(spec, params, hp, batch["obs"], key)
+    a_hat = A.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat_hat, None)
+    target = jnp.zeros((cfg.batch_size,))
+    inject = dlsrl_family.inject_mask_from(cfg, policy)
+
+    def iteration(state):
+        return algo.update(state, hp, gen, key)[0].params
+
+    def update(params, opt):
+        return A.update_step(spec, policy, inject, params, opt, hp, gen, batch, key, distill=False)[0]
+
+    def distill(params, opt):
+        return A.distill_step(spec, policy, inject, params, opt, hp, gen, batch["obs"], key)[0]
+
+    def decode(params):
+        return A.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat, inject)
+
+    def critic(params, opt):
+        loss, g = jax.value_and_grad(lambda p: A.critic_loss(spec, p, batch, target))(params.q_act)
+        return A.adam_step(params.q_act, g, opt.q_act, hp.critic_lr)
+
+    def latent_critic(params, opt):
+        (loss, _), g = jax.value_and_grad(lambda p: A.distillation_loss_from(
+            spec, p, params.q_act, batch["obs"], lat_hat, adapter_in, a_hat), has_aux=True)(params.q_lat)
+        return A.adam_step(params.q_lat, g, opt.q_lat, hp.critic_lr)
+
+    def actor(params, opt):
+        (loss, _), g = jax.value_and_grad(lambda am: A.actor_loss(
+            spec, am, params.q_lat, params.log_alpha, hp, batch["obs"], key), has_aux=True)((params.actor, params.mapper))
+        return A.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr)
+
+    from dlsrl_jax import loop as loop_lib
+
+    def collection(state):
+        actions, _ = algo.act(state, hp, gen, state.env_state.obs, tuple(jax.random.split(key)), jnp.asarray(False))
+        return loop_lib.execute_chunk(env, state.env_state, actions, 1.0 - state.env_state.done, -1.0)[1]
+
+    return {"iteration": (jax.jit(iteration), (state,)), "update": (jax.jit(update), (params, opt)),
+            "distill": (jax.jit(distill), (params, opt)), "decode": (jax.jit(decode), (params,)),
+            "critic": (jax.jit(critic), (params, opt)), "latent_critic": (jax.jit(latent_critic), (params, opt)),
+            "actor": (jax.jit(actor), (params, opt)), "collection": (jax.jit(collection), (state,))}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--env", default="can_mjx", help="task (its shipped diffusion policy is decoded)")
+    p.add_argument("--algo", default="dlsrl", choices=("dlsrl", "dsrl", "dlsrl_rep"))
+    p.add_argument("--preset", default="auto", help="cpu, gpu or auto")
+    p.add_argument("--matmul-dtype", default=None, help="float32 or bfloat16 (the preset's by default)")
+    p.add_argument("--buffer-size", type=int, default=20_000, help="replay rows (random) to sample from")
+    p.add_argument("--repeats", type=int, default=10, help="timed calls per part (median)")
+    p.add_argument("--json", default=None, help="also write the results here")
+    p.add_argument("--trace", default=None, help="write a jax.profiler trace of 3 iteration calls here")
+    args = p.parse_args()
+
+    from dlsrl_jax import sweep
+
+    cfg = config_lib.resolve(args.env, args.preset, algo=args.algo, buffer_size=args.buffer_size,
+                             matmul_dtype=args.matmul_dtype, checkpoints=False)
+    policy = sweep.load_base_policy(cfg)
+    env, programs, hp, state = setup(cfg, policy)
+    parts = part_programs(cfg, policy, env, programs, hp, state)
+    ms = {name: median_ms(fn, fargs, args.repeats) for name, (fn, fargs) in parts.items()}
+    kernels = {name: kernel_counts(*parts[name]) for name in ("iteration", "update", "distill")}
+    per_iteration = cfg.utd + cfg.distill_steps
+    out = dict(device=str(jax.devices()[0]), jax=jax.__version__, env=cfg.env, algo=cfg.algo, preset=cfg.preset,
+               batch_size=cfg.batch_size, hidden_width=cfg.hidden_width, hidden_layers=cfg.hidden_layers,
+               num_envs=cfg.num_envs, utd=cfg.utd, distill_steps=cfg.distill_steps, matmul_dtype=cfg.matmul_dtype,
+               sample_steps=policy.num_sample_steps, ms=ms, kernels=kernels,
+               iteration_ms_per_gradient_step=round(ms["iteration"] / per_iteration, 3),
+               env_steps_per_s_bound=round(cfg.num_envs * policy.horizon / (1e-3 * (ms["iteration"] + ms["collection"]))))
+    if args.trace:
+        fn, fargs = parts["iteration"]
+        with jax.profiler.trace(args.trace):
+            for _ in range(3):
+                jax.block_until_ready(fn(*fargs))
+    print(json.dumps(out), flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
