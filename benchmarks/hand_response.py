@@ -1,6 +1,6 @@
 """Closed-loop response of the MJX hand beside robosuite's Panda + OSC_POSE (run by hand).
 
-Runs the same command sequences as ../shared/tools/robosuite_response.py on a
+Runs the command sequences of a robosuite 1.5.2 closed-loop measurement on a
 port (from reset, one env) and draws both: per-step eef travel under a held
 a[0] = 1 (10 steps, then 0), a single a[0] = 1, a held a[5] = 1 (rotation),
 and the finger closing from reset. robosuite's figures are read from

@@ -5,7 +5,7 @@ the gain at every later evaluation is measured on the same episodes (the bootstr
 episode and draws the seeds of the two sides independently, as stats.difference does). Prints, per evaluation,
 each seed's success, the mean with a 95 % bootstrap interval over seeds and episodes, the
 same for the selection episodes, and the gain over the base policy with its interval
-(dlsrl_jax/stats.py); `--json` writes the same numbers. Used for issue 9 item 8:
+(dlsrl_jax/stats.py); `--json` writes the same numbers. Used for the main command's check:
 
     python benchmarks/run_vs_base.py runs/item8_lam0005_cpu --json results/main-lift-cpu/summary.json
 """

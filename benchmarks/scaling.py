@@ -1,4 +1,4 @@
-"""Multi-device scaling of the fused training step (run by hand; issue 5).
+"""Multi-device scaling of the fused training step (run by hand).
 
 Measures env steps per second (all agents, training intervals only, the
 compiling interval excluded) of

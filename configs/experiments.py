@@ -57,7 +57,7 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     # Fig. 7's injection strengths as one sweep (lambda_inj = 0 decodes DSRL's actions)
     Method("dlsrl_lambda", "dlsrl", sweep=(("lambda_inj", (0.0, 0.03, 0.06, 0.09)),)),
     # The cpu preset's departures from the paper / DSRL (configs/presets.py), each reverted alone
-    # to the gpu preset's value (TrainConfig's defaults, REFERENCE.md s.3-4)
+    # to the gpu preset's value (TrainConfig's defaults: DSRL's and DLSRL's code)
     Method("dlsrl_unbounded", "dlsrl", settings=(("mapper_bound", "none"),)),
     Method("dlsrl_entropy", "dlsrl", settings=(("latent_regulariser", "entropy"), ("target_entropy", 0.0))),
     Method("dlsrl_no_warmup", "dlsrl", settings=(("actor_delay_updates", 0),)),

@@ -240,7 +240,7 @@ class TrainConfig:
     adapter_warmup: int = 10_000
     adapter_ramp: int = 75_000
     # baselines (ALGO_SETTINGS): JSRL's curriculum (our choices; the paper gives none) and DPPO's
-    # robomimic settings (REFERENCE.md s.5)
+    # robomimic settings (irom-princeton/dppo's configs)
     jsrl_stages: int = 10
     jsrl_tolerance: float = 0.9
     jsrl_window: int = 100

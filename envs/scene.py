@@ -68,7 +68,7 @@ HINGE_ARMATURE = 1e-3
 # intends. The orientation error is the vector part of the error quaternion
 # (sin(theta/2) times the axis). The default gains are robosuite's *measured*
 # closed loop at this port's 5 ms substep, fitted to the per-step eef travel
-# that ../shared/tools/robosuite_response.py prints (docs/envs.md, "Hand
+# that robosuite 1.5.2's own closed loop shows (docs/envs.md, "Hand
 # dynamics"): robosuite's nominal kp = 150, zeta = 1 on a unit mass moves the
 # hand 20 % (continuous time) to 40 % (explicit, 5-10 ms steps) too far in
 # the first step, since robosuite's arm responds slower than an ideal

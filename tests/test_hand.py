@@ -2,7 +2,7 @@
 
 Reference figures are robosuite 1.5.2's own measured closed-loop response
 (`docs/data/robosuite_response_*.json`, printed by
-../shared/tools/robosuite_response.py). One jitted rollout per task is
+a closed-loop measurement of robosuite 1.5.2). One jitted rollout per task is
 shared by the tests of that task (module-scoped fixtures), always of
 ROLLOUT_STEPS control steps so that it compiles once per task: the commands
 are padded and the trace cut back to their length (a rollout is causal).

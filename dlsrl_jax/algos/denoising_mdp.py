@@ -1,4 +1,4 @@
-"""DPPO's denoising MDP (Ren et al. 2025, Sec. 4; REFERENCE.md s.5): DDPM steps as Gaussian policies.
+"""DPPO's denoising MDP (Ren et al. 2025, Sec. 4; irom-princeton/dppo): DDPM steps as Gaussian policies.
 
 The base policy's DDPM chain over its T train steps, k = T-1 .. 0, from
 x_T ~ N(0, I):

@@ -1,4 +1,4 @@
-"""DPPO (Ren et al. 2025; REFERENCE.md s.5): PPO on a copy of the generator through its denoising MDP.
+"""DPPO (Ren et al. 2025; irom-princeton/dppo): PPO on a copy of the generator through its denoising MDP.
 
 The agent's state holds theta, a copy of the base denoiser's params made at
 init (the shipped policy phi stays untouched: it is only ever an argument),

@@ -1,4 +1,4 @@
-"""JSRL (Uchendu et al. 2023; REFERENCE.md s.6): the frozen policy guides, a SAC agent explores.
+"""JSRL (Uchendu et al. 2023): the frozen policy guides, a SAC agent explores.
 
 Training episodes: the guide, the frozen base policy with z ~ N(0, I) and no
 injection (the generator's own sample API), acts for the first h steps, the
