@@ -27,9 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import statistics
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
@@ -40,14 +38,9 @@ from configs import train as config_lib  # noqa: E402
 
 
 def median_ms(fn, args, repeats: int) -> float:
-    for _ in range(3):
-        jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - t0)
-    return round(1e3 * statistics.median(times), 3)
+    from update_breakdown import median_seconds  # benchmarks/ is the script's folder
+
+    return round(1e3 * median_seconds(fn, args, repeats), 3)
 
 
 def kernel_counts(jitted, args) -> dict:

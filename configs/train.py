@@ -22,7 +22,7 @@ from typing import Any
 
 from configs import presets as presets_lib
 from configs import tasks as tasks_lib
-from dlsrl_jax.adapter import ADAPTERS, CRITIC_INPUTS
+from dlsrl_jax.adapter import ADAPTERS, CRITIC_INPUTS, AdapterSpec
 from dlsrl_jax.precision import MATMUL_DTYPES
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
@@ -155,6 +155,9 @@ ALGO_SETTINGS: dict[str, tuple[type, tuple[float, float], str]] = {
 }
 
 
+_ADAPTER = AdapterSpec()
+
+
 @dataclasses.dataclass(frozen=True)
 class TrainConfig:
     """A fully resolved run configuration (what config.json holds)."""
@@ -224,21 +227,22 @@ class TrainConfig:
     distill_pairing: str = "paired"
     log_std_min: float = -20.0
     initial_noise_clip: float = 1.5
-    # the published adapter (DLSRL's Lift / Square values; resolve() takes the task's)
-    gate_max: float = 0.2
-    gate_logit_scale: float = 5.0
-    gate_logit_bias: float = -2.5
-    feature_scale: float = 0.25
-    feature_init_std: float = 1e-3
-    control_log_std_init: float = -2.0
-    critic_effect_scale: float = 20.0
-    adapter_l2: float = 5e-2
-    adapter_gate_l1: float = 1e-1
-    control_code_l2: float = 5e-2
-    gate_code_l2: float = 5e-1
-    adapter_gradient_scale: float = 0.5
-    adapter_warmup: int = 10_000
-    adapter_ramp: int = 75_000
+    # the published adapter (dlsrl_jax/adapter.py's defaults, DLSRL's Lift / Square values;
+    # resolve() takes the task's)
+    gate_max: float = _ADAPTER.gate_max
+    gate_logit_scale: float = _ADAPTER.gate_logit_scale
+    gate_logit_bias: float = _ADAPTER.gate_logit_bias
+    feature_scale: float = _ADAPTER.feature_scale
+    feature_init_std: float = _ADAPTER.feature_init_std
+    control_log_std_init: float = _ADAPTER.control_log_std_init
+    critic_effect_scale: float = _ADAPTER.critic_effect_scale
+    adapter_l2: float = _ADAPTER.l2
+    adapter_gate_l1: float = _ADAPTER.gate_l1
+    control_code_l2: float = _ADAPTER.control_l2
+    gate_code_l2: float = _ADAPTER.gate_code_l2
+    adapter_gradient_scale: float = _ADAPTER.gradient_scale
+    adapter_warmup: int = _ADAPTER.warmup
+    adapter_ramp: int = _ADAPTER.ramp
     # baselines (ALGO_SETTINGS): JSRL's curriculum (our choices; the paper gives none) and DPPO's
     # robomimic settings (irom-princeton/dppo's configs)
     jsrl_stages: int = 10
@@ -409,11 +413,7 @@ def validate_table(cfg: TrainConfig, table: dict[str, tuple[type, tuple, str]]) 
 
 def validate_algo_settings(cfg: TrainConfig) -> None:
     """The baselines' settings: ranges, and what DPPO needs of the rest of the config."""
-    for name, (kind, (lo, hi), _) in ALGO_SETTINGS.items():
-        v = getattr(cfg, name)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or (kind is int and not isinstance(v, int)):
-            raise ValueError(f"{name}={v!r} must be {'an integer' if kind is int else 'a number'} in [{lo}, {hi}]")
-        _check_range(name, v, lo, hi)
+    validate_table(cfg, ALGO_SETTINGS)
     if cfg.algo != "dppo":
         return
     if cfg.generator != "diffusion":
