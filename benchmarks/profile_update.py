@@ -16,10 +16,12 @@ on random replay rows and the shipped generator:
 
 It also counts the kernels XLA emits for `iteration` and `update` (fusions, custom calls such
 as cuBLAS matmuls, copies: on a GPU each is about one launch) and, with --trace DIR, writes a
-jax.profiler trace of a few `iteration` calls (open it with xprof / TensorBoard's profile plugin).
+jax.profiler trace of 3 `iteration` calls; `--read-trace DIR` prints the device ops of such a trace
+by time (from its trace.json.gz: kernels per iteration, busy and idle time, the top ops).
 
     python benchmarks/profile_update.py --preset=gpu --env=can_mjx --json=profile.json --trace=/tmp/trace
     python benchmarks/profile_update.py --preset=cpu --env=lift_mjx
+    python benchmarks/profile_update.py --read-trace=/tmp/trace --calls=3 --steps-per-call=20
 """
 
 from __future__ import annotations
@@ -50,6 +52,33 @@ def kernel_counts(jitted, args) -> dict:
     counts = {k: ops.count(k) for k in ("fusion", "custom-call", "copy", "while", "dot")}
     counts["total"] = sum(counts.values())
     return counts
+
+
+def trace_table(trace_dir: str, calls: int, steps_per_call: int, top: int = 15) -> str:
+    """The device ops of a jax.profiler trace by total time (the device's rows of its trace.json.gz)."""
+    import collections
+    import gzip
+    import pathlib
+
+    path = next(pathlib.Path(trace_dir).rglob("*.trace.json.gz"))
+    events = json.load(gzip.open(path))["traceEvents"]
+    devices = {e["pid"] for e in events if e.get("ph") == "M" and e.get("name") == "process_name"
+               and "/device:" in e["args"]["name"]}
+    ops = sorted((e for e in events if e.get("ph") == "X" and e.get("pid") in devices), key=lambda e: e["ts"])
+    busy, span = sum(e["dur"] for e in ops), ops[-1]["ts"] + ops[-1]["dur"] - ops[0]["ts"]
+    lines = [f"device kernels: {len(ops)} ({len(ops) / calls:.0f} per call, {len(ops) / (calls * steps_per_call):.0f} "
+             f"per gradient step)",
+             f"device busy {busy / calls / 1e3:.1f} ms per call; span {span / calls / 1e3:.1f} ms; idle between kernels "
+             f"{100 * (span - busy) / span:.1f} %; mean kernel {busy / len(ops):.2f} us", "",
+             "ms/call  kernels/call  share  op"]
+    time_of, count = collections.Counter(), collections.Counter()
+    for e in ops:
+        name = re.sub(r"[._]\d+$", "", e["name"])
+        time_of[name] += e["dur"]
+        count[name] += 1
+    for name, t in time_of.most_common(top):
+        lines.append(f"{t / calls / 1e3:8.3f}  {count[name] / calls:8.0f}  {100 * t / busy:5.1f}%  {name[:100]}")
+    return "\n".join(lines)
 
 
 def setup(cfg, policy):
@@ -138,7 +167,14 @@ def main() -> int:
     p.add_argument("--repeats", type=int, default=10, help="timed calls per part (median)")
     p.add_argument("--json", default=None, help="also write the results here")
     p.add_argument("--trace", default=None, help="write a jax.profiler trace of 3 iteration calls here")
+    p.add_argument("--read-trace", default=None, help="print the device ops of a trace written by --trace, and stop")
+    p.add_argument("--calls", type=int, default=3, help="--read-trace: calls in the trace")
+    p.add_argument("--steps-per-call", type=int, default=20, help="--read-trace: gradient steps per call "
+                   "(updates + distillation steps of one iteration)")
     args = p.parse_args()
+    if args.read_trace:
+        print(trace_table(args.read_trace, args.calls, args.steps_per_call))
+        return 0
 
     from dlsrl_jax import sweep
 
