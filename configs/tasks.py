@@ -46,10 +46,3 @@ TASKS: dict[str, TaskDefaults] = {
     "square_mjx": TaskDefaults(max_episode_steps=400, discount=0.99, utd=10,
                                initial_random_iterations=1501, steps=_BUDGET, adapter=_LIFT_ADAPTER),
 }
-
-
-def task_defaults(env_name: str) -> TaskDefaults:
-    """Defaults for `env_name`; ValueError listing the known tasks otherwise."""
-    if env_name not in TASKS:
-        raise ValueError(f"unknown env {env_name!r}; known envs: {sorted(TASKS)}")
-    return TASKS[env_name]

@@ -181,15 +181,6 @@ def replicate(tree: Any, mesh: Mesh) -> Any:
     return jax.tree.map(lambda x: jax.device_put(x, whole), tree)
 
 
-def to_host(tree: Any) -> Any:
-    """Fetches a (possibly sharded, possibly multi-host) tree as numpy arrays."""
-    if jax.process_count() > 1:
-        from jax.experimental import multihost_utils
-
-        return multihost_utils.process_allgather(tree, tiled=True)
-    return jax.tree.map(np.asarray, jax.device_get(tree))
-
-
 # ----------------------------------------------------------------------------
 # Placing a run's training state on a mesh
 # ----------------------------------------------------------------------------

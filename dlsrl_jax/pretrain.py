@@ -346,13 +346,6 @@ def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
     return run
 
 
-def evaluate_policy(policy: FrozenPolicy, env_name: str, num_episodes: int, seed: int,
-                    batch_size: int = 200, progress: bool = True) -> dict:
-    """Success rate and mean episode length of the frozen policy on seeded episodes."""
-    return episode_evaluator(policy, env_name, num_episodes, batch_size, progress)(
-        policy.params, seed)
-
-
 def probe_schedule(recipe: PretrainRecipe) -> list[int]:
     """Steps after which to probe: probe_first, doubling up to probe_every, then every probe_every.
 

@@ -62,8 +62,3 @@ def mat_to_euler_xyz(m):
   a = jnp.arctan2(-m[..., 1, 2], m[..., 2, 2])
   c = jnp.arctan2(-m[..., 0, 1], m[..., 0, 0])
   return jnp.stack([a, b, c], axis=-1)
-
-
-def wrap_angle(x):
-  """Wrap to (-pi, pi]."""
-  return jnp.arctan2(jnp.sin(x), jnp.cos(x))

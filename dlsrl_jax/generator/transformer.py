@@ -308,7 +308,3 @@ def transformer_apply(
     out = _dense(params["head"], _layer_norm(params["ln_out"], action_hidden), "float32")
     chex.assert_shape(out, (obs.shape[0], cfg.horizon, cfg.action_dim))
     return out
-
-
-def count_params(params: Params) -> int:
-    return int(sum(x.size for x in jax.tree_util.tree_leaves(params)))
