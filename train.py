@@ -122,7 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
     a("--resume", action="store_true", help="continue the run in --out (or the newest default "
       "folder) from its latest checkpoint")
     a("--no-checkpoints", action="store_true", help="write no orbax checkpoints")
-    a("--no-progress", action="store_true", help="no progress bar")
+    a("--no-progress", action="store_true", help="no progress bar and no phase lines")
+    a("--compile-cache", default="auto", metavar="DIR", help="folder of XLA's persistent compilation "
+      "cache, so that a second run of the same shapes skips compiling: 'auto' keeps one already set "
+      "(JAX_COMPILATION_CACHE_DIR) or uses ~/.cache/dlsrl_jax/xla; 'none' sets no folder "
+      "(default: %(default)s)")
     g = p.add_argument_group("devices and hosts (dlsrl_jax/distributed.py)")
     g.add_argument("--devices", type=int, default=0, help="devices to spread the run over, in "
                    "[1, number of devices]; 0 = all (a sweep uses the largest count that divides its "
@@ -296,9 +300,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(err))
     distributed.initialize(cluster)
 
-    from dlsrl_jax import generator
+    from dlsrl_jax import compile_cache, generator
 
+    say = (lambda text: None) if args.no_progress else (lambda text: print(text, file=sys.stderr, flush=True))
     try:
+        cache = compile_cache.use_compile_cache(args.compile_cache)
+        say(f"{cfg.algo} on {cfg.env}, {cfg.steps:,} env steps, {cfg.seeds} seed(s); run folder {out}; "
+            f"compile cache {cache or 'off'}")
+        say(f"loading the frozen {cfg.generator} base policy and building the {cfg.env} model ...")
         policy = load_base_policy(cfg)
         config_lib.parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
     except (generator.CheckpointError, ValueError) as err:

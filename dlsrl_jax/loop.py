@@ -187,9 +187,30 @@ class Programs:
     diagnose: Any = None  # (state[A], hp[A], gen_params) -> {name: (A,)}: the algorithm's diagnostics, or None
 
 
-def _interval_program(cfg: TrainConfig, env, policy, algo):
+# Where the interval program's progress ticks go (host side, for a progress bar): a program
+# built with progress on calls `report_progress(iterations done)` a few times per interval.
+_PROGRESS_LISTENER: list = [None]
+
+
+def report_progress(iteration) -> None:
+    """Host callback of the interval program: pass the iterations done to the listener, if any."""
+    listener = _PROGRESS_LISTENER[0]
+    if listener is not None:
+        listener(int(iteration))
+
+
+def set_progress_listener(listener) -> None:
+    """listener(iterations done) or None; read by the interval programs built with progress on."""
+    _PROGRESS_LISTENER[0] = listener
+
+
+def _interval_program(cfg: TrainConfig, env, policy, algo, progress_ticks: int = 0):
     """The training interval of `algo`: `iters` iterations of collection (every agent) and
-    updates when due, under one lax.scan; returns the states and per-agent interval metrics."""
+    updates when due, under one lax.scan; returns the states and per-agent interval metrics.
+
+    progress_ticks > 0: about that many host callbacks per interval report the iterations done
+    (report_progress), so a bar moves inside an interval; they read the iteration counter only.
+    """
     n_envs = cfg.num_envs
     horizon = policy.horizon
     iters = cfg.iterations_per_interval(horizon)
@@ -250,6 +271,10 @@ def _interval_program(cfg: TrainConfig, env, policy, algo):
                 updated = jnp.broadcast_to(due, (num_agents,)).astype(jnp.float32)
             else:
                 upd, updated = zero_update_metrics(num_agents), jnp.zeros((num_agents,))
+            if progress_ticks:
+                every = max(1, iters // progress_ticks)
+                jax.lax.cond((iteration + 1) % every == 0,
+                             lambda: jax.debug.callback(report_progress, iteration + 1), lambda: None)
             return states, (stats, upd, updated)
 
         states, (stats, upd, updated) = jax.lax.scan(body, states, None, length=iters)
@@ -304,8 +329,9 @@ def _evaluation_programs(env, algo, horizon: int):
     return evaluate, evaluate_base
 
 
-def build_programs(cfg: TrainConfig, env, policy) -> Programs:
-    """Compile-ready functions for `cfg` on `env` with the frozen `policy`."""
+def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Programs:
+    """Compile-ready functions for `cfg` on `env` with the frozen `policy` (progress_ticks: see
+    _interval_program)."""
     if env.observation_size != policy.obs_dim:
         raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim "
                          f"{policy.obs_dim}")
@@ -341,7 +367,7 @@ def build_programs(cfg: TrainConfig, env, policy) -> Programs:
         return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
 
     evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon)
-    train_interval = _interval_program(cfg, env, policy, algo)
+    train_interval = _interval_program(cfg, env, policy, algo, progress_ticks)
     return Programs(
         algorithm=algo, iterations_per_interval=iters, warmup_iterations=warmup,
         env_steps_per_iteration=n_envs * horizon, init=init,
@@ -366,12 +392,12 @@ def program_key(cfg: TrainConfig) -> TrainConfig:
                                steps=1, eval_seed=0, **floats)
 
 
-def cached_programs(cfg: TrainConfig, env, policy) -> Programs:
-    """build_programs, memoised on (program_key(cfg), env, policy) identity."""
-    key = (program_key(cfg), id(env), id(policy))
+def cached_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Programs:
+    """build_programs, memoised on (program_key(cfg), env, policy) identity and progress_ticks."""
+    key = (program_key(cfg), id(env), id(policy), progress_ticks)
     hit = _PROGRAMS.get(key)
     if hit is None or hit[0] is not env or hit[1] is not policy:
-        hit = (env, policy, build_programs(cfg, env, policy))
+        hit = (env, policy, build_programs(cfg, env, policy, progress_ticks))
         _PROGRAMS[key] = hit
     return hit[2]
 

@@ -26,7 +26,6 @@ from typing import Any, Callable
 
 import jax
 import numpy as np
-from tqdm.auto import tqdm
 
 from configs import train as config_lib
 from configs.train import INJECTING_ALGOS, TrainConfig
@@ -36,6 +35,7 @@ from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax import generator
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
+from dlsrl_jax import progress as progress_lib
 from dlsrl_jax import provenance
 from dlsrl_jax import report as report_lib
 
@@ -164,7 +164,7 @@ class RunResult:
     env_steps_per_second: float  # all agents together, training intervals incl. evaluation
 
 
-def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path):
+def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_ticks: int = 0):
     """A run's agents, their stacked hparams, its compiled programs and each agent's episodes.
 
     Shared by training and by anything that re-scores a run's agents (benchmarks/agent_at_init.py),
@@ -172,7 +172,7 @@ def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path):
     """
     agents = enumerate_agents(cfg, out_dir)
     hp = agent_lib.stack_hparams([a.hparams for a in agents])
-    programs = loop_lib.cached_programs(cfg, env, policy)
+    programs = loop_lib.cached_programs(cfg, env, policy, progress_ticks)
     # each agent is scored on its training seed's episodes (paired with other methods' same seed)
     episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,
                                            cfg.selection_episodes)
@@ -193,11 +193,13 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     placement: how the state is spread over devices (dlsrl_jax.distributed;
     None: one device). The same compiled program runs either way; XLA
     partitions it from the shardings of its inputs.
-    on_interval: called with the env steps per agent done so far, once at the
-    start and after every interval (an experiment's progress bar).
+    on_interval: called with the env steps per agent done so far, at the start,
+    about 20 times inside every interval and after it (an experiment's progress
+    bar; dlsrl_jax/progress.py). Progress changes no number.
     """
     out_dir = pathlib.Path(out_dir)
-    agents, hp, programs, episodes = run_setup(cfg, env, policy, out_dir)
+    shown = progress_lib.RunProgress(progress, on_interval)
+    agents, hp, programs, episodes = run_setup(cfg, env, policy, out_dir, shown.ticks)
     n_intervals = 0 if cfg.algo == "base" else cfg.num_intervals(policy.horizon)
     steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
     latest = out_dir / "checkpoints" / "latest"
@@ -207,42 +209,24 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     states, done_intervals, best, time_offset, rows = _initial_state(programs, agents, hp, latest, resumed)
     states, hp, gen_params, episodes = place_arguments(placement, states, hp, policy.params, episodes)
     if not resumed:
-        # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
-        base_eval = jax.block_until_ready(programs.evaluate_base(states, hp, gen_params, episodes))
-        rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
-    bar = tqdm(total=n_intervals * steps_per_interval, initial=done_intervals * steps_per_interval,
-               unit="step", disable=not progress, dynamic_ncols=True,
-               desc=f"{cfg.algo} {cfg.env} x{len(agents)}")
-    if on_interval is not None:
-        on_interval(done_intervals * steps_per_interval)
+        rows = _evaluate_base(cfg, agents, programs, (states, hp, gen_params, episodes), shown, start)
+    shown.start_training(n_intervals * steps_per_interval, done_intervals * steps_per_interval,
+                         programs.env_steps_per_iteration, f"{cfg.algo} {cfg.env} x{len(agents)}")
     train_seconds, train_steps = 0.0, 0
     stop = n_intervals if stop_after_intervals is None else min(n_intervals, done_intervals + stop_after_intervals)
-    for interval in range(done_intervals, stop):
-        t0 = time.time()
-        states, m = programs.train_interval(states, hp, gen_params)
-        ev = programs.evaluate(states, hp, gen_params, episodes)
-        if programs.diagnose is not None:
-            m = {**m, **programs.diagnose(states, hp, gen_params)}
-        m, ev, counters = jax.device_get((m, ev, (states.env_steps, states.iteration, states.updates,
-                                                   states.nonfinite_iteration)))
-        env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
-        check_finite(agents, bad, programs.env_steps_per_iteration,
-                     latest if cfg.checkpoints else None)
-        dt = time.time() - t0
-        train_seconds += dt
-        train_steps += steps_per_interval * len(agents)
-        wall = time_offset + time.time() - start
-        _record_interval(cfg, agents, rows, best, states.params, ev, m, (env_steps, iteration, updates), wall)
-        if cfg.checkpoints:
-            io_lib.save_replacing(latest, states, {
-                "intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best,
-                "wall_time": wall})
-        bar.update(steps_per_interval)
-        succ = np.asarray([rows[a.name][-1]["success_rate"] for a in agents])
-        bar.set_postfix(sps=f"{steps_per_interval * len(agents) / dt:.0f}", success=f"{100 * succ.mean():.0f}%")
-        if on_interval is not None:
-            on_interval((interval + 1) * steps_per_interval)
-    bar.close()
+    try:
+        for interval in range(done_intervals, stop):
+            t0 = time.time()
+            states = _train_and_record(cfg, agents, programs, (states, hp, gen_params, episodes),
+                                       rows, best, latest, interval, time_offset - start)
+            dt = time.time() - t0
+            train_seconds += dt
+            train_steps += steps_per_interval * len(agents)
+            succ = np.asarray([rows[a.name][-1]["success_rate"] for a in agents])
+            shown.interval_done((interval + 1) * steps_per_interval,
+                                sps=f"{steps_per_interval * len(agents) / dt:.0f}", success=f"{100 * succ.mean():.0f}%")
+    finally:
+        shown.close()
 
     if len(agents) > 1:
         write_sweep_summary(cfg, agents, rows, out_dir)
@@ -251,6 +235,41 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
         "evaluate": programs.evaluate._cache_size()},
         wall_time=time.time() - start,
         env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"))
+
+
+def _evaluate_base(cfg: TrainConfig, agents: list[AgentRun], programs, args, shown, start: float):
+    """The frozen base policy's evaluation rows (the first row of every agent), with its phase lines."""
+    shown.say(f"evaluating the frozen base policy: {cfg.eval_episodes} reporting + {cfg.selection_episodes} "
+              f"selection episodes x {len(agents)} agents in one batch (the first evaluation compiles)")
+    # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
+    base_eval = jax.block_until_ready(programs.evaluate_base(*args))
+    rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
+    shown.phase_done(f"base policy: {100 * np.mean([r[0]['success_rate'] for r in rows.values()]):.1f} % "
+                     "reporting success")
+    return rows
+
+
+def _train_and_record(cfg: TrainConfig, agents: list[AgentRun], programs, args, rows: dict, best: dict,
+                      latest: pathlib.Path, interval: int, wall_offset: float):
+    """One training interval and its evaluation: rows appended, best and latest checkpoints saved.
+
+    wall_offset + time.time() is the run's wall time (earlier calls of a resumed run included).
+    """
+    states, hp, gen_params, episodes = args
+    states, m = programs.train_interval(states, hp, gen_params)
+    ev = programs.evaluate(states, hp, gen_params, episodes)
+    if programs.diagnose is not None:
+        m = {**m, **programs.diagnose(states, hp, gen_params)}
+    m, ev, counters = jax.device_get((m, ev, (states.env_steps, states.iteration, states.updates,
+                                               states.nonfinite_iteration)))
+    env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
+    check_finite(agents, bad, programs.env_steps_per_iteration, latest if cfg.checkpoints else None)
+    wall = wall_offset + time.time()
+    _record_interval(cfg, agents, rows, best, states.params, ev, m, (env_steps, iteration, updates), wall)
+    if cfg.checkpoints:
+        io_lib.save_replacing(latest, states, {
+            "intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best, "wall_time": wall})
+    return states
 
 
 def _record_interval(cfg: TrainConfig, agents: list[AgentRun], rows: dict[str, list[dict]], best: dict,

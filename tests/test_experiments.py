@@ -335,6 +335,28 @@ def test_compile_cache_choice(tmp_path):
         jax.config.update("jax_compilation_cache_dir", configured)
 
 
+def test_compile_cache_counts_hits_and_misses():
+    """A run's phase lines say whether its programs came from the compile cache (first: miss, then hit)."""
+    import time
+
+    import jax
+    import jax.numpy as jnp
+
+    from dlsrl_jax import compile_cache
+
+    unique = float(time.time_ns() % 1_000_003)  # a program no earlier session has cached
+    min_seconds = jax.config.jax_persistent_cache_min_compile_time_secs
+    try:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        x = jax.block_until_ready(jnp.ones(3))
+        before = compile_cache.compile_cache_use()
+        for _ in range(2):  # two function objects: the second one misses jit's own cache, not XLA's
+            jax.block_until_ready(jax.jit(lambda v: jnp.sin(v) * unique)(x))
+        assert compile_cache.describe_cache_since(before) == "compile cache: 1 hit, 1 miss"
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", min_seconds)
+
+
 @pytest.mark.slow
 def test_smoke_scale_on_lift(tmp_path):
     """The whole path on the real Lift port and shipped policy, a few hundred env steps (minutes)."""

@@ -101,6 +101,21 @@ def test_same_seed_gives_identical_metrics(first_run, tmp_path):
     assert _strip(other.rows["seed=1"]) != _strip(first.rows["seed=0"])
 
 
+def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, capsys, monkeypatch):
+    """With progress shown, the interval program calls back inside each interval; every metric is the same."""
+    out, first = first_run
+    ticks = []
+    monkeypatch.setattr(loop_lib, "set_progress_listener",
+                        lambda f: loop_lib._PROGRESS_LISTENER.__setitem__(0, None if f is None else
+                                                                          (lambda it: (ticks.append(it), f(it)))))
+    shown = sweep.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=True)
+    assert _strip(shown.rows["seed=0"]) == _strip(first.rows["seed=0"])
+    iterations = INTERVALS * loop_lib.cached_programs(tiny_config(), shared_env(), shared_policy()).iterations_per_interval
+    assert sorted(set(ticks)) == list(range(1, iterations + 1))  # 2 iterations per interval: a tick each
+    err = capsys.readouterr().err
+    assert "evaluating the frozen base policy" in err and "the first interval compiles" in err
+
+
 def test_resume_continues_exactly(first_run, tmp_path):
     _, first = first_run
     cfg = tiny_config()

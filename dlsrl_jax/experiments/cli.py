@@ -27,38 +27,10 @@ import sys
 from configs import experiments as exp_cfg
 from configs import tasks as tasks_lib
 from dlsrl_jax import io as io_lib
+from dlsrl_jax.compile_cache import DEFAULT_COMPILE_CACHE, use_compile_cache
 from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
 from dlsrl_jax.experiments import runner
-
-
-DEFAULT_COMPILE_CACHE = pathlib.Path("~/.cache/dlsrl_jax/xla").expanduser()
-
-
-def use_compile_cache(spec: str) -> pathlib.Path | None:
-    """Point XLA's persistent compilation cache at `spec` ('auto', 'none' or a folder); the folder used.
-
-    An experiment runs many programs of one shape (a method's seeds); from the second on, the
-    cache saves the compilation (measured on the 2-core CPU: a Lift program's first evaluation
-    took 266 s instead of 428 s). 'auto' leaves a folder already configured (the environment
-    variable JAX_COMPILATION_CACHE_DIR, or the test session's) in place.
-    """
-    import jax
-
-    if spec == "none":
-        return None
-    if spec == "auto":
-        current = jax.config.jax_compilation_cache_dir
-        if current:
-            return pathlib.Path(current)
-        folder = DEFAULT_COMPILE_CACHE
-    else:
-        folder = pathlib.Path(spec).expanduser()
-        if folder.exists() and not folder.is_dir():
-            raise ValueError(f"--compile-cache={spec}: not a folder; allowed: 'auto', 'none' or a folder")
-    folder.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(folder))
-    return folder
 
 
 @dataclasses.dataclass(frozen=True)

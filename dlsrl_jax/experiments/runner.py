@@ -94,7 +94,8 @@ class Progress:
         self.bar.set_postfix_str(run.label)
 
     def callback(self, env_steps_per_agent: int) -> None:
-        """sweep.run_training's on_interval: the run's agents are at `env_steps_per_agent`."""
+        """sweep.run_training's on_interval (at the start, inside and after every interval): the
+        run's agents are at `env_steps_per_agent`."""
         steps = env_steps_per_agent * self._run_agents
         self._advance(max(0, steps - self._run_steps))
         self._run_steps = max(steps, self._run_steps)
@@ -150,6 +151,9 @@ def run_plan(plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True,
     try:
         for i, run in enumerate(plan):
             t0 = time.time()
+            if plan_lib.run_status(run) != "done":
+                log(f"[{i + 1}/{len(plan)}] {run.label}: starting; its first evaluation and interval compile "
+                    "their programs first (minutes on a CPU, unless the compile cache has them)")
             outcome[run.label] = execute_run(run, loaders, bar)
             if outcome[run.label] == "busy":
                 log(f"[{i + 1}/{len(plan)}] {run.label}: another process is running it "

@@ -1,0 +1,75 @@
+"""What a run shows while it runs: its phases, a bar that moves inside intervals, compile-cache use.
+
+A run's phases (loading, evaluating the base policy, compiling and training) are
+printed above the bar, so a person sees what a long silent stretch is doing. The
+training bar moves inside a training interval: the interval program, built with
+progress ticks, calls `loop.report_progress` a few times per interval through a
+host callback that reads the iteration counter only, so no number changes
+(tests/test_loop.py). A phase line says how many programs came from the compile
+cache and how many were compiled (dlsrl_jax/compile_cache.py).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import Callable
+
+import jax
+from tqdm.auto import tqdm
+
+from dlsrl_jax import loop as loop_lib
+from dlsrl_jax.compile_cache import compile_cache_use, describe_cache_since
+
+# Host callbacks per training interval when a run shows its progress: the bar moves
+# about every 1/20 of an interval (every ~1,000 env steps per agent at the cpu preset).
+PROGRESS_TICKS = 20
+
+class RunProgress:
+    """The phase lines and the env-step bar of one run (a stack of agents).
+
+    shown: print phases and draw the bar; on_steps: called with the env steps per agent
+    done so far, at the start, inside intervals and after each (an experiment's bar).
+    Either makes the run's programs carry progress ticks (`ticks`).
+    """
+
+    def __init__(self, shown: bool, on_steps: Callable[[int], None] | None = None):
+        self.shown, self.on_steps = shown, on_steps
+        self.ticks = PROGRESS_TICKS if (shown or on_steps is not None) else 0
+        self.bar = None
+        self._started, self._cache = time.time(), compile_cache_use()
+
+    def say(self, text: str) -> None:
+        """A phase line, above the bar (stderr)."""
+        if self.shown:
+            tqdm.write(text, file=sys.stderr)
+
+    def phase_done(self, text: str) -> None:
+        """A phase line with the time since the last one and the compile cache's use in it."""
+        self.say(f"{text} ({time.time() - self._started:.0f} s; {describe_cache_since(self._cache)})")
+        self._started, self._cache = time.time(), compile_cache_use()
+
+    def start_training(self, total: int, done: int, steps_per_iteration: int, label: str) -> None:
+        """The bar over `total` env steps per agent, `done` of them already; ticks go to it."""
+        self.bar = tqdm(total=total, initial=done, unit="step", disable=not self.shown,
+                        dynamic_ncols=True, desc=label)
+        self._report(done)
+        if total > done:
+            self.say("training: the first interval compiles the training program (minutes on a CPU); "
+                     f"the bar moves every ~1/{PROGRESS_TICKS} interval, each interval ends with an evaluation")
+        loop_lib.set_progress_listener(lambda it: self._report(it * steps_per_iteration))
+
+    def _report(self, steps: int) -> None:
+        self.bar.update(max(0, steps - self.bar.n))
+        if self.on_steps is not None:
+            self.on_steps(steps)
+
+    def interval_done(self, steps: int, **postfix) -> None:
+        """After an interval: the bar at `steps` per agent, with the interval's rate and success."""
+        self._report(steps)
+        self.bar.set_postfix(**postfix)
+
+    def close(self) -> None:
+        loop_lib.set_progress_listener(None)
+        if self.bar is not None:
+            self.bar.close()
