@@ -9,7 +9,7 @@ import pytest
 
 from dlsrl_jax import io as io_lib
 
-sys.path.insert(0, "benchmarks")
+sys.path.insert(0, "benchmarks/analyses")
 import at_init_compare  # noqa: E402
 
 INIT = {0: [1, 0, 0, 1], 1: [0, 0, 1, 1], 2: [1, 1, 1, 0]}

@@ -1,47 +1,230 @@
-# GPU call (one command of at most 10 minutes): one of the paper's experiments at its own budget
-# (`--scale=gpu`), cut into calls. Each call runs
-#   python -m dlsrl_jax.experiments $EXP --scale=gpu [--env ...] [--methods ...]
-# for TRAIN_TIMEOUT seconds in gpu_runs/$EXP-gpu, an ignored folder of the device's checkout that
-# stays there while the machine is warm, so the next call (the same command within the machine's
-# idle time) resumes from the runs' last checkpoints (written at every evaluation, every 50k env
-# steps per agent). A run cut off between two evaluations loses the work since the last one.
-# Every call then redraws the experiment's tables and figure (`--report`) and returns them with
-# each run's metrics.jsonl, config.json and summaries in experiment.tar (checkpoints stay behind:
-# they hold the replay buffers). A fresh machine starts the experiment from the beginning.
-#   EXP=fig4 ENVS=can_mjx METHODS=base,dlsrl,dsrl bash benchmarks/gpu/call_experiment.sh
-#   EXP=fig6 | EXP=fig7 ENVS=can_mjx | EXP=table1 ENVS=can_mjx      (docs/gpu.md lists the owed ones)
-# SCALE=cpu runs the cpu scale's experiment on the card instead (same runs, episodes and budget as
-# the 2-core CPU's results/<EXP>-cpu, so their numbers compare; in gpu_runs/$EXP-cpu).
-# AGENTS sets --agents-per-program (default 20, the gpu scale's, at either scale: the cpu scale's
-# one seed per program suits the 2-core CPU, not the card; fewer agents reach their first
-# checkpoint sooner, which matters when the machine may be taken back).
-# PROFILE=<env> first profiles one gpu-preset training iteration on that task
-# (benchmarks/profile_update.py: the parts' times, kernel counts and a jax.profiler trace), for at
-# most PROFILE_TIMEOUT seconds (default 200); it returns profile.json and trace.tgz. EXP= alone
-# (empty) runs only the profile.
+# The one GPU call: one command of at most 10 minutes on the device tool (carry [".whl"]; see
+# docs/gpu.md). It sources benchmarks/gpu/setup.sh, runs one MODE, stops every process it started
+# by the mode's time limit (the defaults leave room for the install and the packing inside the
+# 600 s) and writes what it measured under $OUT. Numbers measured this way are in
+# docs/performance.md, docs/generator.md and docs/RESULTS.md.
+#
+#   MODE=experiment   (default) one of the paper's experiments, resumable across calls
+#   MODE=profile      one gpu-preset training iteration profiled (also: PROFILE=<env> EXP=)
+#   MODE=bench        env control steps/s of each task, and generator chunks/s
+#   MODE=train-bench  the fused training loop with 1 and N agents, and one update's parts
+#   MODE=bf16         bf16 block matmuls against fp32: generator, action deviation, loop
+#   MODE=pretrain     base policies (task x generator), one process per policy
+#   MODE=noise        noise-sensitivity rows of shipped base policies
+#   MODE=at-init      untrained actors' success on a run folder's own episodes
+#   MODE=train        one train.py run, resumed across calls while the machine is warm
+#
+# MODE=experiment: python -m dlsrl_jax.experiments $EXP --scale=$SCALE [--env ...] [--methods ...]
+#   for TRAIN_TIMEOUT seconds (default 540) in DIR (default gpu_runs/$EXP-$SCALE, an ignored
+#   folder of the device's checkout that stays while the machine is warm, so the same command
+#   within the machine's idle time resumes from the runs' last checkpoints, written at every
+#   evaluation). A tracked DIR (results/<EXP>-<SCALE>) travels with the tree, so a call on a fresh
+#   machine skips the runs an earlier call finished and brought back. Then --report redraws the
+#   tables and figure; returns experiment.log and experiment.tar (metrics.jsonl, config.json,
+#   summaries, tables, figure; no checkpoints: they hold the replay buffers).
+#     EXP     fig4 | fig6 | fig7 | table1 | departures ... (empty with PROFILE set: profile only)
+#     ENVS    comma list of tasks (--env each);  METHODS  comma list (--methods)
+#     SCALE   gpu (default) or cpu: the cpu scale's runs, episodes and budget on the card, so the
+#             numbers compare with the 2-core CPU's results/<EXP>-cpu
+#     AGENTS  --agents-per-program (default 20 at either scale; fewer agents reach their first
+#             checkpoint sooner, which matters when the machine may be taken back)
+#     PROFILE=<env>  first run MODE=profile on that task (PROFILE_TIMEOUT, default 200 s)
+#   EXP=fig4 ENVS=can_mjx METHODS=base,dlsrl,dsrl AGENTS=5 DIR=results/fig4-gpu bash benchmarks/gpu/call_experiment.sh
+# MODE=profile: benchmarks/profile_update.py --preset=gpu on PROFILE (default can_mjx): the parts'
+#   times, kernel counts and a jax.profiler trace; returns profile.json and trace.tgz.
+#     PROFILE_TIMEOUT (default 200), PROFILE_DTYPE (float32 | bfloat16; the preset's by default)
+# MODE=bench: benchmarks/generator_throughput.py (batch GEN_BATCH, default 256; GEN=0 skips it),
+#   alone on the card, then benchmarks/env_throughput.py for each of ENVS (default all three) at
+#   BATCHES (default 1024,4096,16384) beside raw mjx.step, one process per task sharing the card
+#   (compilation, CPU-bound, dominates). Each env process writes its JSON after every batch size,
+#   so one cut off by BENCH_TIMEOUT (default 450) still returns what it finished.
+#   Returns generator_throughput.txt, env_throughput_<task>.json and .log.
+# MODE=train-bench: benchmarks/train_throughput.py, the fused loop at the gpu preset on TASK
+#   (default can_mjx) with AGENT_COUNTS agents (default 1,8; env steps/s, updates/s), for at most
+#   TRAIN_TIMEOUT (default 400), then benchmarks/update_breakdown.py (decodes, critic MLPs, actor)
+#   for at most BREAKDOWN_TIMEOUT (default 140). Returns train_throughput_<task>.json and
+#   update_breakdown_<task>.json.
+# MODE=bf16: fp32 against bf16 block matmuls in one call on one card: generator chunks/s at batch
+#   256 and 4,096, benchmarks/matmul_precision.py's action deviations of the shipped policies, and
+#   the fused loop on TASK (default can_mjx, 1 agent, TRAIN_TIMEOUT default 300). Returns
+#   generator_precision_<batch>.txt, matmul_precision_gpu.json, train_precision_<task>.json.
+# MODE=pretrain: python -m dlsrl_jax.pretrain for each of ENVS (default all three) x GENS (default
+#   diffusion flow), one process per policy sharing the card: each collects its MH demos, trains
+#   with probes and stops at the first probe in its band or after MAX_TRAIN seconds of training
+#   (default 300; keeping the probed policy nearest the band), then evaluates on 200 seeded
+#   episodes; killed after PRETRAIN_TIMEOUT (default 540). Returns policies.tar (checkpoints with
+#   their metadata) and pretrain_<task>_<gen>.log.
+#     PRETRAIN_ARGS  more pretrain flags for every process, e.g. Can's GPU recipe of
+#                    configs/pretrain.py: "--batch-size=256 --steps=20000 --warmup-steps=500
+#                    --probe-first=250 --probe-every=2000 --eval-episodes=200"
+#     EXTRA_diffusion / EXTRA_flow  more flags for that generator's processes, e.g.
+#                    EXTRA_flow="--probe-every=800 --probe-first=0 --steps-per-call=50"
+#     RESUME=1       continue each run from the complete state it saves every 2,000 steps (kept
+#                    on the device while the machine is warm; MAX_TRAIN counts the earlier calls'
+#                    training time), e.g. RESUME=1 MAX_TRAIN=1000 ENVS=square_mjx GENS=diffusion
+#     MEM_FRACTION   each process's XLA_PYTHON_CLIENT_MEM_FRACTION (default 0.14)
+# MODE=noise: benchmarks/analyses/noise_sensitivity.py for each of POLICIES (space-separated
+#   task:generator pairs, default "square_mjx:diffusion square_mjx:flow"): success over 200 seeded
+#   episodes at z = s N(0, I) for s in SCALES (default 0,0.6,0.8,1.0,1.2); NOISE is its --noise
+#   (default normal; e.g. tanh:2.5,uniform:1). One process per policy sharing the card, each
+#   writing its JSON after every scale; killed after NOISE_TIMEOUT (default 540). Returns
+#   noise_sensitivity_<task>_<gen>.json and .log.
+# MODE=at-init: benchmarks/analyses/agent_at_init.py (eval mode sample) for each run folder of RUNS
+#   (default: the DSRL and DLSRL folders of results/fig4-cpu_plain on Can and Lift that have no
+#   agent_at_init.json yet), one process per folder sharing the card, beside (unless NO_NOISE=1)
+#   the Can diffusion base policy under the untrained actor's noise and the widest noise a bound
+#   allows (MODE=noise with tanh:2.5,tanh:1,uniform:1,uniform:2.5 at scale 1). Killed after
+#   AT_INIT_TIMEOUT (default 540). Returns at_init.tar (<run folder>/agent_at_init.json and .log,
+#   noise_sensitivity_can_mjx_diffusion.json: docs/data/actor_noise_can_mjx_diffusion.json).
+# MODE=train: python train.py $TRAIN_ARGS --out=gpu_runs/$NAME (NAME default "train"), resumed
+#   with --resume when the folder holds a checkpoint (a warm machine), for TRAIN_TIMEOUT (default
+#   540). Returns train.log and metrics.tar (each agent's metrics.jsonl and config; no
+#   checkpoints). E.g. NAME=can_collapse TRAIN_ARGS="--env=can_mjx --algo=dlsrl --preset=gpu
+#   --seeds=2 --initial-random-iterations=250 --steps=200000 --sweep noise_magnitude=1.0,2.5"
 source benchmarks/gpu/setup.sh || exit 1
-if [ -n "${PROFILE:-}" ]; then
-  timeout ${PROFILE_TIMEOUT:-200} python3 benchmarks/profile_update.py --preset=gpu --env=$PROFILE \
-    --json=$OUT/profile.json --trace=/tmp/trace 2>&1 | grep -v -i warp | tail -n 5
+MODE=${MODE:-experiment}
+T0=$SECONDS
+say() { echo "== $* ($((SECONDS - T0)) s)"; }
+quiet() { grep -v -i warp; }
+
+run_profile() {
+  local env=${PROFILE:-can_mjx}
+  say profile $env
+  timeout ${PROFILE_TIMEOUT:-200} python3 benchmarks/profile_update.py --preset=gpu --env=$env \
+    ${PROFILE_DTYPE:+--matmul-dtype=$PROFILE_DTYPE} --json=$OUT/profile.json --trace=/tmp/trace 2>&1 \
+    | quiet | tail -n 5
   echo "profile exit status $? after $SECONDS s"
   [ -d /tmp/trace ] && tar -czf $OUT/trace.tgz -C /tmp trace
-fi
-[ -z "${EXP:-}" ] && exit 0
-T=${TRAIN_TIMEOUT:-540}
-SCALE=${SCALE:-gpu}
-# DIR: the experiment folder; a tracked one (results/<EXP>-<SCALE>) travels with the tree, so a
-# call on a fresh machine skips the runs an earlier call finished and brought back.
-DIR=${DIR:-gpu_runs/$EXP-$SCALE}
-ARGS=(--scale=$SCALE --out=$DIR --no-progress)
-for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
-[ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
-ARGS+=(--agents-per-program=${AGENTS:-20})
-mkdir -p gpu_runs "$DIR"
-python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | grep -v -i warp
-timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.log 2>&1
-echo "experiment command exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
-grep -v -i warp $OUT/experiment.log | tail -n 20
-python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | grep -v -i warp | tail -n 30
-tar -cf $OUT/experiment.tar --exclude=checkpoints -C "$(dirname "$DIR")" "$(basename "$DIR")"
+}
+
+run_experiment() {
+  [ -n "${PROFILE:-}" ] && run_profile
+  [ -z "${EXP:-}" ] && return 0
+  local T=${TRAIN_TIMEOUT:-540} SCALE=${SCALE:-gpu}
+  local DIR=${DIR:-gpu_runs/$EXP-$SCALE}
+  local ARGS=(--scale=$SCALE --out=$DIR --no-progress)
+  for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
+  [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
+  ARGS+=(--agents-per-program=${AGENTS:-20})
+  mkdir -p gpu_runs "$DIR"
+  python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | quiet
+  timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.log 2>&1
+  echo "experiment command exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
+  quiet < $OUT/experiment.log | tail -n 20
+  python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | quiet | tail -n 30
+  tar -cf $OUT/experiment.tar --exclude=checkpoints -C "$(dirname "$DIR")" "$(basename "$DIR")"
+}
+
+run_bench() {
+  if [ "${GEN:-1}" != 0 ]; then
+    say generator throughput
+    timeout 60 python3 benchmarks/generator_throughput.py --batch ${GEN_BATCH:-256} --train-steps 20 2>&1 \
+      | quiet | tee $OUT/generator_throughput.txt
+  fi
+  say env throughput
+  local envs=${ENVS:-lift_mjx,can_mjx,square_mjx}
+  for env in ${envs//,/ }; do
+    XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 timeout ${BENCH_TIMEOUT:-450} python3 benchmarks/env_throughput.py \
+      --envs=$env --batch-sizes=${BATCHES:-1024,4096,16384} --steps=20 --repeats=2 --classic-steps=50 \
+      --out=$OUT/env_throughput_$env.json > $OUT/env_throughput_$env.log 2>&1 &
+  done
+  wait
+  for f in $OUT/env_throughput_*.log; do echo "-- $f"; quiet < $f | tail -6; done
+}
+
+run_train_bench() {
+  local env=${TASK:-can_mjx}
+  say train throughput $env agents ${AGENT_COUNTS:-1,8}
+  timeout ${TRAIN_TIMEOUT:-400} python3 benchmarks/train_throughput.py --env=$env --preset=gpu \
+    --agents=${AGENT_COUNTS:-1,8} --eval-every=8000 --intervals=2 --eval-episodes=50 \
+    --json=$OUT/train_throughput_$env.json 2>&1 | quiet | tail -8
+  say update breakdown
+  timeout ${BREAKDOWN_TIMEOUT:-140} python3 benchmarks/update_breakdown.py --preset=gpu --env=$env \
+    --json=$OUT/update_breakdown_$env.json 2>&1 | quiet | tail -12
+}
+
+run_bf16() {
+  local env=${TASK:-can_mjx}
+  say generator fp32 / bf16
+  for b in 256 4096; do
+    timeout 60 python3 benchmarks/generator_throughput.py --batch $b --repeats 20 \
+      --matmul-dtype=float32,bfloat16 2>&1 | quiet | tee $OUT/generator_precision_$b.txt | tail -8
+  done
+  say matmul precision
+  timeout 80 python3 benchmarks/matmul_precision.py --json=$OUT/matmul_precision_gpu.json 2>&1 | quiet | tail -12
+  say train throughput fp32 / bf16
+  timeout ${TRAIN_TIMEOUT:-300} python3 benchmarks/train_throughput.py --env=$env --preset=gpu --agents=1 \
+    --matmul-dtype=float32,bfloat16 --eval-every=8000 --intervals=2 --eval-episodes=50 \
+    --json=$OUT/train_precision_$env.json 2>&1 | quiet | tail -8
+}
+
+run_pretrain() {
+  local envs=${ENVS:-lift_mjx,can_mjx,square_mjx} gens=${GENS:-diffusion,flow}
+  for env in ${envs//,/ }; do for gen in ${gens//,/ }; do
+    local extra=EXTRA_$gen
+    XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.14} timeout ${PRETRAIN_TIMEOUT:-540} \
+      python3 -m dlsrl_jax.pretrain --env=$env --generator=$gen --out=$OUT/pol \
+      --data-dir=/tmp/data_${env}_$gen --save-every=2000 --max-train-seconds=${MAX_TRAIN:-300} \
+      --no-progress ${RESUME:+--resume} ${PRETRAIN_ARGS:-} ${!extra:-} > $OUT/pretrain_${env}_$gen.log 2>&1 &
+  done; done
+  wait
+  for f in $OUT/pretrain_*.log; do echo "-- $f"; quiet < $f | grep -v "^ *$" | tail -12; done
+  [ -d $OUT/pol ] && tar -C $OUT/pol -cf $OUT/policies.tar . && rm -rf $OUT/pol
+}
+
+run_noise() {
+  local mem=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.3}
+  for pol in ${POLICIES:-square_mjx:diffusion square_mjx:flow}; do
+    local env=${pol%%:*} gen=${pol##*:}
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$mem timeout ${NOISE_TIMEOUT:-540} python3 benchmarks/analyses/noise_sensitivity.py \
+      --env=$env --generator=$gen --scales=${SCALES:-0,0.6,0.8,1.0,1.2} ${NOISE:+--noise=$NOISE} \
+      --json=$OUT/noise_sensitivity_${env}_$gen.json > $OUT/noise_sensitivity_${env}_$gen.log 2>&1 &
+  done
+  wait
+  for f in $OUT/noise_sensitivity_*.log; do echo "-- $f"; quiet < $f | grep "s=" | tail -6; done
+}
+
+run_at_init() {
+  local T=${AT_INIT_TIMEOUT:-540}
+  local default=$(for d in results/fig4-cpu_plain/{can_mjx,lift_mjx}/{dsrl,dlsrl}/seeds=*; do
+    [ -f $d/agent_at_init.json ] || echo $d; done)
+  for d in ${RUNS:-$default}; do
+    mkdir -p $OUT/$d
+    XLA_PYTHON_CLIENT_MEM_FRACTION=0.1 timeout $T python3 benchmarks/analyses/agent_at_init.py $d --modes=sample \
+      --json=$OUT/$d/agent_at_init.json > $OUT/$d/agent_at_init.log 2>&1 &
+  done
+  [ -n "${NO_NOISE:-}" ] || XLA_PYTHON_CLIENT_MEM_FRACTION=0.1 NOISE_TIMEOUT=$T POLICIES=can_mjx:diffusion SCALES=1 \
+    NOISE=tanh:2.5,tanh:1,uniform:1,uniform:2.5 run_noise > $OUT/noise.out 2>&1 &
+  wait
+  for f in $(find $OUT -name '*.log'); do echo "-- $f"; quiet < $f | tail -6; done
+  (cd $OUT && tar -cf at_init.tar results noise_sensitivity_can_mjx_diffusion.* 2>/dev/null; rm -rf results)
+}
+
+run_train() {
+  [ -n "${TRAIN_ARGS:-}" ] || { echo "MODE=train needs TRAIN_ARGS (train.py flags)"; return 2; }
+  local T=${TRAIN_TIMEOUT:-540} DIR=gpu_runs/${NAME:-train}
+  mkdir -p gpu_runs
+  local RESUME_FLAG=(); [ -d $DIR/checkpoints/latest ] && RESUME_FLAG=(--resume)
+  timeout $T python3 train.py $TRAIN_ARGS --out=$DIR --no-progress "${RESUME_FLAG[@]}" > $OUT/train.log 2>&1
+  echo "train.py exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
+  quiet < $OUT/train.log | tail -n 15
+  tar -cf $OUT/metrics.tar --exclude=checkpoints -C gpu_runs "$(basename $DIR)"
+}
+
+case $MODE in
+  experiment) run_experiment ;;
+  profile) run_profile ;;
+  bench) run_bench ;;
+  train-bench) run_train_bench ;;
+  bf16) run_bf16 ;;
+  pretrain) run_pretrain ;;
+  noise) run_noise ;;
+  at-init) run_at_init ;;
+  train) run_train ;;
+  *) echo "unknown MODE=$MODE (experiment profile bench train-bench bf16 pretrain noise at-init train)"; exit 2 ;;
+esac
+STATUS=$?
+say done MODE=$MODE
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
 ls -la $OUT
+exit $STATUS

@@ -9,9 +9,9 @@ A frozen policy that only succeeds near s = 1 leaves a noise-steering agent
 (DSRL's z branch) little room before it leaves the region the policy was
 trained on; docs/generator.md reports one row per shipped policy. Run by hand:
 
-    python benchmarks/noise_sensitivity.py --env=lift_mjx --generator=diffusion
-    python benchmarks/noise_sensitivity.py --env=lift_mjx --generator=flow --episodes=100
-    python benchmarks/noise_sensitivity.py --env=can_mjx --generator=diffusion --scales=1 \
+    python benchmarks/analyses/noise_sensitivity.py --env=lift_mjx --generator=diffusion
+    python benchmarks/analyses/noise_sensitivity.py --env=lift_mjx --generator=flow --episodes=100
+    python benchmarks/analyses/noise_sensitivity.py --env=can_mjx --generator=diffusion --scales=1 \
         --noise=tanh:2.5,tanh:1,uniform:1,uniform:2.5
 
 Episodes are the policy's own evaluation episodes (its metadata's eval seed),
@@ -25,7 +25,7 @@ import json
 import pathlib
 import sys
 
-sys.path.insert(0, ".")  # run from the repository root
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -17,8 +17,8 @@ measures, open loop (no episode is run):
 
 Run by hand (CPU, about a minute):
 
-    python benchmarks/injection_scale.py --env=lift_mjx --generator=diffusion
-    python benchmarks/injection_scale.py --env=can_mjx --generator=diffusion --json=out.json
+    python benchmarks/analyses/injection_scale.py --env=lift_mjx --generator=diffusion
+    python benchmarks/analyses/injection_scale.py --env=can_mjx --generator=diffusion --json=out.json
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import json
 import pathlib
 import sys
 
-sys.path.insert(0, ".")  # run from the repository root
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 DEFAULT_LAMBDAS = "0.005,0.01,0.03,0.06,0.09"
 

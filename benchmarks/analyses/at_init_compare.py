@@ -1,13 +1,13 @@
 """An arm's agents at every evaluation against the same agents before any update.
 
-`benchmarks/agent_at_init.py` scores a run's agents with no update on the run's own reporting
+`benchmarks/analyses/agent_at_init.py` scores a run's agents with no update on the run's own reporting
 episodes. An arm whose untrained agents already beat the frozen base (DSRL's squashed-Gaussian
 noise head at init is narrower than N(0, I)) has learned only what it gains over that level.
 This script reads each run folder's agent_at_init.json and its agents' metrics.jsonl and prints,
 over all seeds (bootstrap over seeds and episodes, as docs/RESULTS.md's protocol): the untrained
 agents' success, the trained agents' success at each evaluation, and their paired difference.
 
-    python benchmarks/at_init_compare.py results/fig4-cpu_plain/can_mjx/dsrl/seeds=0-0 \\
+    python benchmarks/analyses/at_init_compare.py results/fig4-cpu_plain/can_mjx/dsrl/seeds=0-0 \\
         results/fig4-cpu_plain/can_mjx/dsrl/seeds=1-1 results/fig4-cpu_plain/can_mjx/dsrl/seeds=2-2 \\
         --json=results/fig4-cpu_plain/can_mjx/dsrl/at_init_compare.json
 """
@@ -20,7 +20,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, ".")  # run from the repository root
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 from dlsrl_jax import io as io_lib  # noqa: E402
 from dlsrl_jax import stats  # noqa: E402
@@ -34,7 +34,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     for d in args.run_dirs:
         if not (d / "agent_at_init.json").exists():
-            p.error(f"{d}: no agent_at_init.json (run benchmarks/agent_at_init.py {d} first)")
+            p.error(f"{d}: no agent_at_init.json (run benchmarks/analyses/agent_at_init.py {d} first)")
     return args
 
 

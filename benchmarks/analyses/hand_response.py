@@ -6,8 +6,8 @@ a[0] = 1 (10 steps, then 0), a single a[0] = 1, a held a[5] = 1 (rotation),
 and the finger closing from reset. robosuite's figures are read from
 docs/data/robosuite_response_<task>.json (what that tool printed).
 
-    python benchmarks/hand_response.py --env=lift_mjx --out=docs/figures/hand_response.png
-    python benchmarks/hand_response.py --env=lift_mjx --osc-kp=150 --osc-kd=24.49   # nominal gains
+    python benchmarks/analyses/hand_response.py --env=lift_mjx --out=docs/figures/hand_response.png
+    python benchmarks/analyses/hand_response.py --env=lift_mjx --osc-kp=150 --osc-kd=24.49   # nominal gains
 """
 
 from __future__ import annotations
@@ -15,11 +15,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
 import sys
 
 import numpy as np
 
-sys.path.insert(0, ".")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 TASK_FILE = {"lift_mjx": "lift", "can_mjx": "can", "square_mjx": "square"}
 

@@ -7,7 +7,7 @@ each seed's success, the mean with a 95 % bootstrap interval over seeds and epis
 same for the selection episodes, and the gain over the base policy with its interval
 (dlsrl_jax/stats.py); `--json` writes the same numbers. Used for the main command's check:
 
-    python benchmarks/run_vs_base.py runs/item8_lam0005_cpu --json results/main-lift-cpu/summary.json
+    python benchmarks/analyses/run_vs_base.py runs/item8_lam0005_cpu --json results/main-lift-cpu/summary.json
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, ".")  # run from the repository root
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 from dlsrl_jax import io as io_lib  # noqa: E402
 from dlsrl_jax import stats  # noqa: E402

@@ -9,7 +9,7 @@ run's programs from its `config.json`, initialises the agents exactly as the run
 training seeds, so theta = phi for DPPO), and evaluates them on the same reporting and selection
 episodes, once per requested `--eval-mode`. Writes one JSON:
 
-    python benchmarks/agent_at_init.py results/fig4-cpu_plain/lift_mjx/dppo/seeds=0-2 \
+    python benchmarks/analyses/agent_at_init.py results/fig4-cpu_plain/lift_mjx/dppo/seeds=0-2 \
         --modes=mean,sample --json=results/fig4-cpu_plain/lift_mjx/dppo/agent_at_init.json
 """
 
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, ".")  # run from the repository root
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 from configs import train as config_lib  # noqa: E402
 

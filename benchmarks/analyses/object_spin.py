@@ -6,7 +6,7 @@ hundreds of rad/s, and such a body can go non-finite when it lands
 seeded evaluation episodes, the episodes whose object ever turned faster
 than each threshold and those the env ended as unstable. Run by hand:
 
-    python benchmarks/object_spin.py --env=can_mjx --generator=diffusion --episodes=200
+    python benchmarks/analyses/object_spin.py --env=can_mjx --generator=diffusion --episodes=200
 
 At the default batch of 200, the episodes are the shipped policy's own
 evaluation episodes (its metadata's eval seed), so the success rate
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, ".")  # run from the repository root
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repository root
 
 THRESHOLDS = (10.0, 30.0, 100.0, 1000.0)  # rad/s
 
