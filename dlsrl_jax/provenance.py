@@ -5,7 +5,7 @@ MJX's contact dynamics in particular carry a rounding difference into a grasp
 that holds or slips a few steps later: on one host, Lift's base-policy rows on
 the same 300 seeded episodes read 69 / 69 / 71 % under mujoco 4.0.1 /
 mujoco-mjx 3.17.0 and 69 / 73 / 68 % under 4.1.0 / 4.1.0, and the same code
-and mujoco 4.0.1 had given 72 / 77 / 71 % on an earlier session's machine
+and mujoco 4.0.1 had given 72 / 77 / 71 % on another host
 (docs/RESULTS.md, "Which software made which run"; XLA:CPU compiles for the
 host's instruction set). So every run folder records the versions, the CPU and
 the device kind beside its config, and a resumed run says when they changed.

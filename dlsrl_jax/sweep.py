@@ -167,7 +167,7 @@ class RunResult:
 def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_ticks: int = 0):
     """A run's agents, their stacked hparams, its compiled programs and each agent's episodes.
 
-    Shared by training and by anything that re-scores a run's agents (benchmarks/agent_at_init.py),
+    Shared by training and by anything that re-scores a run's agents (benchmarks/analyses/agent_at_init.py),
     so both see the same agents and the same reporting / selection episodes.
     """
     agents = enumerate_agents(cfg, out_dir)

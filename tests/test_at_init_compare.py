@@ -1,4 +1,4 @@
-"""benchmarks/at_init_compare.py: trained agents against the same agents before any update."""
+"""benchmarks/analyses/at_init_compare.py: trained agents against the same agents before any update."""
 
 from __future__ import annotations
 

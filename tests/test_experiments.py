@@ -274,7 +274,7 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     out = tmp_path / "fig4"
     argv = ["fig4", "--scale=tiny", "--env=lift_mjx", "--methods=base,dlsrl", f"--out={out}", "--no-progress"]
     plan = cli.make_plan(cli.setup_from_args(cli.build_parser().parse_args(argv)))
-    # stop the dlsrl seed-1 run after one interval, as a killed session would
+    # stop the dlsrl seed-1 run after one interval, as a killed process would
     sweep.run_training(dataclasses.replace(plan[-1].config, resume=False), shared_env(), shared_policy(),
                        plan[-1].directory, progress=False, stop_after_intervals=1)
     assert cli.main(argv, loaders=TOY) == 0
@@ -344,7 +344,7 @@ def test_compile_cache_counts_hits_and_misses():
 
     from dlsrl_jax import compile_cache
 
-    unique = float(time.time_ns() % 1_000_003)  # a program no earlier session has cached
+    unique = float(time.time_ns() % 1_000_003)  # a program no earlier test run has cached
     min_seconds = jax.config.jax_persistent_cache_min_compile_time_secs
     try:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)

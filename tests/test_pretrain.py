@@ -146,7 +146,7 @@ def test_evaluator_noise_replaces_the_gaussian_and_is_scaled():
     and the benchmark's tanh:M noise is M tanh(eps / M) of the same draws."""
     from test_loop_toyenv import shared_env, shared_policy
 
-    sys.path.insert(0, "benchmarks")
+    sys.path.insert(0, "benchmarks/analyses")
     import noise_sensitivity as ns
 
     env, policy = shared_env(), shared_policy()
@@ -181,7 +181,7 @@ def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninter
         run = pretrain._Progress((0.1, 0.3))
         run.add({"success_rate": 0.2, "steps": steps_done}, p)
         pretrain._save_resume(path, identity, state, losses, run, recipe.steps, policy.params)
-        raise KeyboardInterrupt  # the session ends here
+        raise KeyboardInterrupt  # the process is stopped here
 
     with pytest.raises(KeyboardInterrupt):
         pretrain.train_policy(policy, obs_c, chunks, recipe, key, steps_per_call=20,

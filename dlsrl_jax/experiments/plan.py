@@ -85,7 +85,7 @@ def groups_on_disk(method_dir: pathlib.Path, seeds: int) -> list[tuple[int, ...]
 
     An experiment's tasks may have been run at different --agents-per-program
     (Lift's seeds as one program, Can's one seed per program, so that each fits
-    a session); the folders on disk say how, so that a later command resumes and
+    the time a machine is held); the folders on disk say how, so that a later command resumes and
     reports them whatever its own grouping. Overlapping groups are an error.
     """
     found = []

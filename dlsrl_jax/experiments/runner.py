@@ -4,7 +4,7 @@ Every run goes through train.py's own driver (`dlsrl_jax.sweep.run_training`),
 in this process, with train.py's resume machinery: a run stopped at any point
 continues from its last `checkpoints/latest` when the experiment command is
 given again. One progress bar counts the env steps of every agent of every run
-(finished runs included), so its rate and remaining time are this session's.
+(finished runs included), so its rate and remaining time are this process's.
 """
 
 from __future__ import annotations
@@ -104,14 +104,14 @@ class Progress:
         self._advance(max(0, run.work - self._run_steps))
 
     def remaining(self) -> str:
-        """Time left at this session's measured rate (env steps of all agents per second)."""
+        """Time left at this process's measured rate (env steps of all agents per second)."""
         gained, left = self.done - self.initial, self.total - self.done
         if left <= 0:
             return "all runs done"
         if gained <= 0:
             return f"{left:,} env steps left"
         seconds = left * (time.time() - self.started) / gained
-        return f"{left:,} env steps left, about {format_hours(seconds)} at this session's rate"
+        return f"{left:,} env steps left, about {format_hours(seconds)} at this process's rate"
 
     def close(self) -> None:
         self.bar.close()
