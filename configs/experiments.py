@@ -197,7 +197,7 @@ SCALES: dict[str, Scale] = {s.name: s for s in (
           budget_fractions=(0.25, 0.5, 1.0)),
     # One seed per program (fig7: one seed x its 4 lambda_inj values): a program is the unit that
     # resumes, and its checkpoints live on one machine's disk (ignored by git); a one-seed Lift
-    # program of 80k env steps ends inside a 3-hour session even beside another program, a
+    # program of 80k env steps ends inside three hours even beside another program, a
     # 3-seed one does not. On the 2-core CPU two one-seed Lift programs side by side ran at 28-30
     # env steps/s each, about 58 in all, where a 3-seed program made 40.8.
     Scale("cpu", "cpu", seeds=3, agents_per_program=1,

@@ -70,7 +70,7 @@ RECIPES: dict[str, PretrainRecipe] = {
     "lift_mjx": PretrainRecipe(episodes=50, steps=5_000, batch_size=128, num_train_steps=20,
                                probe_first=0, probe_every=250, target_success=(0.40, 0.70)),
     # Can: the GPU recipe of the shipped can_mjx_diffusion and can_mjx_flow (one NVIDIA H200,
-    # four pretraining processes sharing it, benchmarks/gpu/call_policies.sh): 200 MH demos
+    # four pretraining processes sharing it, MODE=pretrain of benchmarks/gpu/call_experiment.sh): 200 MH demos
     # (seed 0; 194 successful and kept), batch 256, up to 20k steps, warm-up 500, probes of 200
     # episodes at 250 (run at 300: training goes in calls of 100 steps), 500, 1k, then every 2k.
     # Diffusion entered the band at 4k steps (probes 0, 0, 0.5, 14, 37 %), flow at 2k (probes

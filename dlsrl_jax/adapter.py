@@ -42,7 +42,7 @@ GATE_DIM = 1
 
 @dataclasses.dataclass(frozen=True)
 class AdapterSpec:
-    """Static settings of the published adapter (configs/train.py ADAPTER_SETTINGS)."""
+    """Static settings of the published adapter (declared as TrainConfig fields in configs/train.py)."""
 
     gate_max: float = 0.2
     gate_logit_scale: float = 5.0
