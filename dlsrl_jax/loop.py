@@ -53,7 +53,7 @@ from flax import struct
 from configs.train import TrainConfig
 from dlsrl_jax import algos
 from dlsrl_jax import episodes as episodes_lib
-from dlsrl_jax.agent import Hparams
+from dlsrl_jax.algos.hparams import Hparams
 from dlsrl_jax.algos.interface import Algorithm
 from envs import time_limit
 
@@ -62,7 +62,7 @@ from envs import time_limit
 class TrainState:
     """Everything one agent's training needs, as a single pytree."""
 
-    params: Any  # what the algorithm learns (agent.AgentParams for the DLSRL family)
+    params: Any  # what the algorithm learns (dlsrl.networks.AgentParams for the DLSRL family)
     opt: Any  # its optimiser states
     buffer: Any  # replay.ReplayBuffer: replay of chunk transitions, or DPPO's rollout of one round
     env_state: Any  # brax State batched over the N training envs

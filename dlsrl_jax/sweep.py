@@ -4,7 +4,7 @@ A run is always a *stack* of agents: a plain run is a stack of one. The stack
 is the grid of `--sweep NAME=V1,V2,...` settings (any float hyperparameter of
 configs.train.FLOAT_HPARAMS, several names make a grid) times `--seeds`
 consecutive seeds starting at `--seed`. Float hyperparameters are stacked into
-an `agent.Hparams` pytree and states into a stacked `loop.TrainState`; the
+an `algos.hparams.Hparams` pytree and states into a stacked `loop.TrainState`; the
 interval program vmaps over both, so 4 lambda_inj values x 3 seeds = 12 agents
 train in one compiled program.
 
@@ -30,7 +30,6 @@ import numpy as np
 from configs import train as config_lib
 from configs.train import INJECTING_ALGOS, TrainConfig
 from dlsrl_jax import distributed
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax import generator
 from dlsrl_jax import io as io_lib
@@ -38,6 +37,7 @@ from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import progress as progress_lib
 from dlsrl_jax import provenance
 from dlsrl_jax import report as report_lib
+from dlsrl_jax.algos.hparams import stack_hparams
 
 
 class NonFiniteLossError(FloatingPointError):
@@ -171,7 +171,7 @@ def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_tic
     so both see the same agents and the same reporting / selection episodes.
     """
     agents = enumerate_agents(cfg, out_dir)
-    hp = agent_lib.stack_hparams([a.hparams for a in agents])
+    hp = stack_hparams([a.hparams for a in agents])
     programs = loop_lib.cached_programs(cfg, env, policy, progress_ticks)
     # each agent is scored on its training seed's episodes (paired with other methods' same seed)
     episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,

@@ -12,12 +12,12 @@ import pytest
 
 import train
 from configs import train as config_lib
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import sweep
 from dlsrl_jax.algos import denoising_mdp as mdp_lib
 from dlsrl_jax.algos import dppo
+from dlsrl_jax.algos.hparams import hparams_from_dict, stack_hparams
 from dlsrl_jax.generator import normalizer
 from test_loop_toyenv import (interrupted_and_resumed_rows, shared_env, shared_policy, tiny_config,
                               tiny_policy, without_wall_time)
@@ -107,7 +107,7 @@ def first_round():
     cfg = dppo_config()
     policy = shared_policy()
     algo = dppo.make(cfg, shared_env(), policy)
-    hp = agent_lib.hparams_from_dict(cfg.float_hparams())
+    hp = hparams_from_dict(cfg.float_hparams())
     params, opt, buffer, _ = algo.init(jax.random.PRNGKey(0), hp, policy.params)
     rows = cfg.dppo_rollout_steps * cfg.num_envs
     obs, next_obs = jax.random.uniform(jax.random.PRNGKey(1), (2, rows, 6), minval=-1.0, maxval=1.0)
@@ -226,7 +226,7 @@ def test_run_updates_per_round_leaves_the_base_policy_alone_and_resumes_exactly(
     assert all(r["updated_iterations"] == 1 for r in rows[1:])
     assert all(np.isfinite(r["critic_loss"]) and "approx_kl" in r for r in rows[1:])
     programs = loop_lib.cached_programs(dppo_config(), shared_env(), shared_policy())
-    hp = agent_lib.stack_hparams([dppo_config().float_hparams()])
+    hp = stack_hparams([dppo_config().float_hparams()])
     fresh_states = programs.init(loop_lib.agent_keys([0]), hp)
     best, _ = io_lib.restore(out / "checkpoints" / "best", loop_lib.slice_agent(fresh_states.params, 0))
     fresh = tiny_policy(shared_env().observation_size)

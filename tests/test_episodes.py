@@ -7,9 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import episodes as ep
 from dlsrl_jax import loop as loop_lib
+from dlsrl_jax.algos.hparams import stack_hparams
 from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 H = 4
@@ -79,7 +79,7 @@ def two_programs():
     for algo, seed in (("dlsrl", 0), ("dsrl", 3)):
         cfg = tiny_config(algo=algo, seed=seed)
         programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
-        hp = agent_lib.stack_hparams([cfg.float_hparams()])
+        hp = stack_hparams([cfg.float_hparams()])
         states = programs.init(loop_lib.agent_keys([seed]), hp)
         out[algo] = (programs, *loop_lib.commit_to_device((states, hp)))
     return out

@@ -9,27 +9,28 @@ import pytest
 
 from configs import train as config_lib
 from configs.train import TrainConfig
-from dlsrl_jax import agent as A
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import sweep
 from dlsrl_jax.algos import dlsrl_family
+from dlsrl_jax.algos.dlsrl.injection import injection_scale, with_injection_scale
+from dlsrl_jax.algos.hparams import hparams_from_dict
 from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 
 def _hp(**kw):
-    return A.hparams_from_dict({**TrainConfig().float_hparams(), **kw})
+    return hparams_from_dict({**TrainConfig().float_hparams(), **kw})
 
 
 def test_injection_ramp_rises_from_zero_after_the_actor_delay():
     """inj_ramp_updates R: lambda_t = lambda_inj * clip((n - delay) / R, 0, 1); R = 0 is Eq. 8's constant."""
     hp = _hp(lambda_inj=0.04, inj_ramp_updates=100.0)
-    scale = lambda n: float(A.injection_scale(hp, jnp.int32(n), 1000))  # noqa: E731
+    scale = lambda n: float(injection_scale(hp, jnp.int32(n), 1000))  # noqa: E731
     assert scale(0) == 0.0 and scale(1000) == 0.0  # nothing is injected before the actor moves
     assert scale(1050) == pytest.approx(0.02) and scale(1100) == pytest.approx(0.04)
     assert scale(10 ** 6) == pytest.approx(0.04)
     flat = _hp(lambda_inj=0.04)
-    assert float(A.injection_scale(flat, jnp.int32(0), 1000)) == pytest.approx(0.04)
-    ramped = A.with_injection_scale(hp, jnp.int32(1050), 1000)
+    assert float(injection_scale(flat, jnp.int32(0), 1000)) == pytest.approx(0.04)
+    ramped = with_injection_scale(hp, jnp.int32(1050), 1000)
     assert float(ramped.lambda_inj) == pytest.approx(0.02) and float(ramped.actor_lr) == float(hp.actor_lr)
 
 
@@ -47,7 +48,7 @@ def test_the_agent_acts_at_the_ramped_scale():
     cfg = tiny_config(lambda_inj=0.5, inj_ramp_updates=100.0, actor_delay_updates=10, mapper_bound="none",
                       adapter="plain")  # the ramp over updates is the plain adapter's
     algo = dlsrl_family.make(cfg, env, policy)
-    hp = A.hparams_from_dict(cfg.float_hparams())
+    hp = hparams_from_dict(cfg.float_hparams())
     params, opt, buffer, algo_state = algo.init(jax.random.PRNGKey(0), hp, policy.params)
     # a mapper far from its small init, so that the injection moves the actions
     params = params.replace(mapper=jax.tree.map(lambda w: w * 300.0, params.mapper))

@@ -12,12 +12,12 @@ import pytest
 import train
 from configs import presets
 from configs import train as config_lib
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import sweep
 from dlsrl_jax.algos import jsrl
 from dlsrl_jax.algos import jsrl_curriculum as cur_lib
+from dlsrl_jax.algos.hparams import hparams_from_dict, stack_hparams
 from test_loop_toyenv import (ToyReachEnv, interrupted_and_resumed_rows, shared_env, shared_policy,
                               tiny_config, without_wall_time)
 
@@ -38,7 +38,7 @@ def jsrl_config(**overrides):
 def _single_agent_state(cfg, env, policy, h: int):
     """An unbatched TrainState of one JSRL agent whose episodes give the guide h steps."""
     algo = jsrl.make(cfg, env, policy)
-    hp = agent_lib.hparams_from_dict(cfg.float_hparams())
+    hp = hparams_from_dict(cfg.float_hparams())
     params, opt, buffer, algo_state = algo.init(jax.random.PRNGKey(0), hp, policy.params)
     algo_state = algo_state.replace(episode_guide_steps=jnp.full((cfg.num_envs,), h, jnp.int32))
     env_state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), cfg.num_envs))
@@ -182,7 +182,7 @@ def test_run_logs_h_and_resumes_exactly(jsrl_run, tmp_path):
 def test_evaluation_runs_the_agent_alone(jsrl_run):
     cfg = jsrl_config()
     programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
-    hp = agent_lib.stack_hparams([cfg.float_hparams()])
+    hp = stack_hparams([cfg.float_hparams()])
     states = programs.init(loop_lib.agent_keys([0]), hp)
     gen = shared_policy().params
     episodes = loop_lib.commit_to_device(episodes_lib.evaluation_episodes(0, 6, 4))

@@ -10,11 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import provenance
 from dlsrl_jax import sweep
+from dlsrl_jax.algos.hparams import stack_hparams
 from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 INTERVALS = 3  # tiny_config: steps=96, eval_every=32, 4 envs x H=4 -> 2 iterations per interval
@@ -136,7 +136,7 @@ def test_resume_continues_exactly(first_run, tmp_path):
 def test_state_counters_and_buffer(first_run):
     cfg = tiny_config()
     programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
-    hp = agent_lib.stack_hparams([cfg.float_hparams()])
+    hp = stack_hparams([cfg.float_hparams()])
     states = programs.init(loop_lib.agent_keys([0]), hp)
     assert programs.train_interval._cache_size() == 1  # the cached program of first_run is reused
     states, _ = programs.train_interval(states, hp, shared_policy().params)
@@ -154,7 +154,7 @@ def test_state_counters_and_buffer(first_run):
 def test_nonfinite_losses_are_detected(first_run):
     cfg = tiny_config()
     programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
-    hp = agent_lib.stack_hparams([cfg.float_hparams()])
+    hp = stack_hparams([cfg.float_hparams()])
     states = programs.init(loop_lib.agent_keys([0]), hp)
     states, _ = programs.train_interval(states, hp, shared_policy().params)  # random rollouts only
     poisoned = states.params.replace(q_act=jax.tree.map(lambda x: x * jnp.nan, states.params.q_act))

@@ -17,8 +17,12 @@ import pytest
 import train
 from configs import train as config_lib
 from configs.train import TrainConfig
-from dlsrl_jax import agent as A
 from dlsrl_jax import precision, sweep
+from dlsrl_jax.algos.dlsrl.injection import adapter_features
+from dlsrl_jax.algos.dlsrl.losses import critic_loss
+from dlsrl_jax.algos.dlsrl.networks import init_agent, q_act_values, q_lat_values
+from dlsrl_jax.algos.dlsrl.spec import AgentSpec, spec_from_config
+from dlsrl_jax.algos.hparams import hparams_from_dict
 from dlsrl_jax.generator import GeneratorConfig, init_policy
 from dlsrl_jax.generator.transformer import TransformerConfig
 
@@ -104,12 +108,12 @@ def test_bfloat16_ddim_chunk_within_tolerance(actions, inj):
 @pytest.fixture(scope="module")
 def agent_setup(policies):
     """A dlsrl agent at the cpu preset's MLP size (2 x 256), its params, a batch and TD targets."""
-    spec32 = A.spec_from_config(TrainConfig(algo="dlsrl", hidden_width=256, hidden_layers=2, batch_size=BATCH,
+    spec32 = spec_from_config(TrainConfig(algo="dlsrl", hidden_width=256, hidden_layers=2, batch_size=BATCH,
                                             obs_normalization="none"),
                                 policies["default"])
     spec16 = dataclasses.replace(spec32, matmul_dtype="bfloat16")
-    hp = A.hparams_from_dict(TrainConfig().float_hparams())
-    params, _ = A.init_agent(spec32, jax.random.PRNGKey(3), hp)
+    hp = hparams_from_dict(TrainConfig().float_hparams())
+    params, _ = init_agent(spec32, jax.random.PRNGKey(3), hp)
     ks = jax.random.split(jax.random.PRNGKey(4), 4)
     batch = dict(obs=jax.random.normal(ks[0], (BATCH, OBS_DIM)),
                  actions=jax.random.uniform(ks[1], (BATCH, 4, 7), minval=-1, maxval=1),
@@ -119,16 +123,16 @@ def agent_setup(policies):
 
 
 def _critic_outputs(spec, params, batch, target):
-    f = A.adapter_features(spec, params.mapper, jnp.full((BATCH, spec.u_dim), 0.3))
-    return dict(q_act=A.q_act_values(spec, params.q_act, batch["obs"], batch["actions"]),
-                q_lat=A.q_lat_values(spec, params.q_lat, batch["obs"], batch["z"], f),
-                loss=A.critic_loss(spec, params.q_act, batch, target))
+    f = adapter_features(spec, params.mapper, jnp.full((BATCH, spec.u_dim), 0.3))
+    return dict(q_act=q_act_values(spec, params.q_act, batch["obs"], batch["actions"]),
+                q_lat=q_lat_values(spec, params.q_lat, batch["obs"], batch["z"], f),
+                loss=critic_loss(spec, params.q_act, batch, target))
 
 
 def test_agent_float32_is_the_default_bit_for_bit(agent_setup):
     spec32, _, params, batch, target = agent_setup
     assert spec32.matmul_dtype == "float32"
-    default = A.AgentSpec(**{f.name: getattr(spec32, f.name) for f in dataclasses.fields(spec32)
+    default = AgentSpec(**{f.name: getattr(spec32, f.name) for f in dataclasses.fields(spec32)
                              if f.name != "matmul_dtype"})  # the field left at its default
     a = jax.jit(lambda p: _critic_outputs(spec32, p, batch, target))(params)
     b = jax.jit(lambda p: _critic_outputs(default, p, batch, target))(params)
@@ -156,8 +160,8 @@ def test_agent_bfloat16_critics_and_loss_within_tolerance(agent_setup):
 def test_bfloat16_keeps_params_float32(agent_setup):
     """bf16 is compute only: initialising with the bf16 spec gives the same float32 param tree."""
     spec32, spec16, params, _, _ = agent_setup
-    hp = A.hparams_from_dict(TrainConfig().float_hparams())
-    params16, _ = A.init_agent(spec16, jax.random.PRNGKey(3), hp)
+    hp = hparams_from_dict(TrainConfig().float_hparams())
+    params16, _ = init_agent(spec16, jax.random.PRNGKey(3), hp)
     assert jax.tree.structure(params16) == jax.tree.structure(params)
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(params16))
     same = jax.tree.map(lambda x, y: bool(jnp.array_equal(x, y)), params16, params)
@@ -171,7 +175,7 @@ def test_bfloat16_keeps_params_float32(agent_setup):
     lambda bad: precision.check_matmul_dtype(bad),
     lambda bad: TransformerConfig(obs_dim=3, matmul_dtype=bad),
     lambda bad: init_policy(jax.random.PRNGKey(0), 3, **SMALL).with_matmul_dtype(bad),
-    lambda bad: A.AgentSpec(algo="dlsrl", obs_dim=3, horizon=4, action_dim=7, num_action_tokens=4,
+    lambda bad: AgentSpec(algo="dlsrl", obs_dim=3, horizon=4, action_dim=7, num_action_tokens=4,
                             token_width=8, matmul_dtype=bad),
     lambda bad: config_lib.resolve("lift_mjx", "cpu", matmul_dtype=bad),
     lambda bad: precision.flax_dense_kwargs(bad),

@@ -14,9 +14,14 @@ from configs import presets as presets_lib
 from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import adapter as adapter_lib
-from dlsrl_jax import agent as A
 from dlsrl_jax import obs_range
 from dlsrl_jax.algos import dlsrl_family
+from dlsrl_jax.algos.dlsrl.injection import generate_actions, injection_delta, latent_adapter_input
+from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents, prior_latents
+from dlsrl_jax.algos.dlsrl.losses import distillation_latents, distillation_loss_from, td_target_from
+from dlsrl_jax.algos.dlsrl.networks import init_agent, latent_adapter_dim, q_act_values, q_lat_values
+from dlsrl_jax.algos.dlsrl.spec import spec_from_config
+from dlsrl_jax.algos.hparams import hparams_from_dict
 from test_loop_toyenv import tiny_policy
 
 B = 6
@@ -32,11 +37,11 @@ def policy():
 def _spec(policy, algo="dlsrl", **overrides):
     cfg = TrainConfig(algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
                       **overrides)
-    return A.spec_from_config(cfg, policy)
+    return spec_from_config(cfg, policy)
 
 
 def _hp(**kw):
-    return A.hparams_from_dict({**TrainConfig().float_hparams(), **kw})
+    return hparams_from_dict({**TrainConfig().float_hparams(), **kw})
 
 
 def test_schedule_is_off_during_warmup_then_ramps_linearly():
@@ -59,7 +64,7 @@ def test_delta_is_bounded_by_injection_scale_times_gate_max(policy):
     key = jax.random.PRNGKey(0)
     f = 50.0 * jax.random.normal(key, (B, spec.f_size))
     g = jnp.linspace(-1.0, 1.0, B)[:, None]
-    delta = A.injection_delta(spec, f, 0.09, g)
+    delta = injection_delta(spec, f, 0.09, g)
     assert delta.shape == (B, spec.num_action_tokens, spec.token_width)
     assert float(jnp.max(jnp.abs(delta))) <= 0.09 * spec.adapter.gate_max + 1e-7
     assert float(jnp.max(jnp.abs(delta))) > 0.5 * 0.09 * spec.adapter.gate_max  # it can get near the bound
@@ -82,29 +87,29 @@ def _actions(spec, policy, params, hp, obs, key, transitions, warm=False):
 def test_warmup_and_initial_rollouts_act_as_the_frozen_policy_bit_for_bit(policy):
     spec = _spec(policy, adapter_warmup=600, adapter_ramp=100)
     hp = _hp()
-    params, _ = A.init_agent(spec, jax.random.PRNGKey(1), hp)
+    params, _ = init_agent(spec, jax.random.PRNGKey(1), hp)
     params = params.replace(mapper=jax.tree.map(lambda x: 300.0 * x, params.mapper))  # a large f
     obs = jax.random.normal(jax.random.PRNGKey(2), (B, OBS))
-    lat = A.actor_latents(spec, params.actor, hp, obs, jax.random.PRNGKey(3))
+    lat = actor_latents(spec, params.actor, hp, obs, jax.random.PRNGKey(3))
     frozen = policy.sample(policy.params, obs, lat.z)
     # in the schedule's warm-up (s(t) = 0) the published delta is exactly 0, whatever the codes
     for transitions in (0, 599):
         hp_t = hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, transitions))
-        acted = A.generate_actions(spec, policy, policy.params, params.mapper, hp_t, obs, lat, None)
+        acted = generate_actions(spec, policy, policy.params, params.mapper, hp_t, obs, lat, None)
         np.testing.assert_array_equal(np.asarray(acted), np.asarray(frozen))
     # after it, the same latents move the actions
     hp_on = hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, 700))
     big_gate = lat.replace(g=jnp.ones_like(lat.g))
-    moved = A.generate_actions(spec, policy, policy.params, params.mapper, hp_on, obs, big_gate, None)
+    moved = generate_actions(spec, policy, policy.params, params.mapper, hp_on, obs, big_gate, None)
     assert float(jnp.max(jnp.abs(moved - frozen))) > 0
     # a gate code of -1 (what DLSRL's initial rollouts send) leaves a gate of 1e-4: within 1e-4
     off = lat.replace(g=-jnp.ones_like(lat.g))
-    near = A.generate_actions(spec, policy, policy.params, params.mapper, hp_on, obs, off, None)
+    near = generate_actions(spec, policy, policy.params, params.mapper, hp_on, obs, off, None)
     assert float(jnp.max(jnp.abs(near - frozen))) < 1e-4
     # the initial random rollouts (warm) inject nothing and decode the clipped prior noise
     key = jax.random.PRNGKey(4)
     warm = _actions(spec, policy, params, hp_on, obs, key, 700, warm=True)
-    prior = jnp.clip(A.prior_latents(spec, B, jax.random.split(key)[1]).z, -1.5, 1.5)
+    prior = jnp.clip(prior_latents(spec, B, jax.random.split(key)[1]).z, -1.5, 1.5)
     np.testing.assert_array_equal(np.asarray(warm), np.asarray(policy.sample(policy.params, obs, prior)))
 
 
@@ -135,8 +140,8 @@ def test_the_actor_outputs_a_gate_code_and_the_control_code_starts_narrow(policy
     spec = _spec(policy)
     assert spec.published and spec.gate_size == 1
     hp = _hp()
-    params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
-    lat = A.actor_latents(spec, params.actor, hp, jnp.zeros((512, OBS)), jax.random.PRNGKey(1))
+    params, _ = init_agent(spec, jax.random.PRNGKey(0), hp)
+    lat = actor_latents(spec, params.actor, hp, jnp.zeros((512, OBS)), jax.random.PRNGKey(1))
     assert lat.g.shape == (512, 1) and lat.u.shape == (512, 3)
     # log std -2 before the tanh: u ~ tanh(N(0, e^-2)), std about 0.135
     assert 0.11 < float(jnp.std(lat.u)) < 0.16
@@ -148,10 +153,10 @@ def test_latent_critic_reads_the_scaled_adapter(policy):
     hp = _hp(lambda_inj=0.03)
     for critic_input, width in (("features", 16), ("codes", 3 + 1)):
         spec = _spec(policy, latent_critic_input=critic_input)
-        assert A.latent_adapter_dim(spec) == width
-        lat = A.Latents(z=jnp.zeros((B, 4, 7)), u=jnp.ones((B, 3)), logp_z=jnp.zeros(B), logp_u=jnp.zeros(B),
-                        z_log_scale=jnp.zeros(B), g=jnp.zeros((B, 1)))
-        got = A.latent_adapter_input(spec, lat, jnp.full((B, spec.f_size), 100.0), hp.lambda_inj)
+        assert latent_adapter_dim(spec) == width
+        lat = Latents(z=jnp.zeros((B, 4, 7)), u=jnp.ones((B, 3)), logp_z=jnp.zeros(B), logp_u=jnp.zeros(B),
+                        logp_z_unit=jnp.zeros(B), g=jnp.zeros((B, 1)))
+        got = latent_adapter_input(spec, lat, jnp.full((B, spec.f_size), 100.0), hp.lambda_inj)
         assert got.shape == (B, width)
         if critic_input == "codes":  # critic_effect_scale * s * [u, g]
             np.testing.assert_allclose(np.asarray(got[:, :3]), 20.0 * 0.03, rtol=1e-6)
@@ -166,11 +171,11 @@ def test_per_chunk_discount_on_a_hand_computed_chunk(policy):
                  terminal=jnp.asarray([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
     for mode, factor in (("chunk", 0.9), ("step", 0.9 ** 3)):
         spec = _spec(policy, algo="dsrl", discount_mode=mode)
-        params, _ = A.init_agent(spec, jax.random.PRNGKey(0), hp)
-        lat = A.actor_latents(spec, params.actor, hp, batch["next_obs"], jax.random.PRNGKey(1))
+        params, _ = init_agent(spec, jax.random.PRNGKey(0), hp)
+        lat = actor_latents(spec, params.actor, hp, batch["next_obs"], jax.random.PRNGKey(1))
         next_actions = jnp.zeros((B, 4, 7))
-        y = A.td_target_from(spec, params, hp, batch, lat, next_actions)
-        v = jnp.min(A.q_act_values(spec, params.q_act_target, batch["next_obs"], next_actions), axis=0)
+        y = td_target_from(spec, params, hp, batch, lat, next_actions)
+        v = jnp.min(q_act_values(spec, params.q_act_target, batch["next_obs"], next_actions), axis=0)
         v = v - 0.5 * lat.regulariser(spec)
         expected = -4.0 + (1.0 - batch["terminal"]) * factor * v
         np.testing.assert_allclose(np.asarray(y), np.asarray(expected), rtol=1e-6)
@@ -183,11 +188,11 @@ def test_distillation_pairs_heads_or_regresses_every_head_on_the_min(policy):
     for pairing in ("paired", "min"):
         spec = _spec(policy, algo="dsrl", distill_pairing=pairing)
         hp = _hp()
-        params, _ = A.init_agent(spec, jax.random.PRNGKey(2), hp)
-        lat, adapter_in = A.distillation_latents(spec, params, hp, obs, jax.random.PRNGKey(3))
-        loss, _ = A.distillation_loss_from(spec, params.q_lat, params.q_act, obs, lat, adapter_in, a_hat)
-        q_act = A.q_act_values(spec, params.q_act, obs, a_hat)
-        q_lat = A.q_lat_values(spec, params.q_lat, obs, lat.z, adapter_in)
+        params, _ = init_agent(spec, jax.random.PRNGKey(2), hp)
+        lat, adapter_in = distillation_latents(spec, params, hp, obs, jax.random.PRNGKey(3))
+        loss, _ = distillation_loss_from(spec, params.q_lat, params.q_act, obs, lat, adapter_in, a_hat)
+        q_act = q_act_values(spec, params.q_act, obs, a_hat)
+        q_lat = q_lat_values(spec, params.q_lat, obs, lat.z, adapter_in)
         target = q_act if pairing == "paired" else jnp.min(q_act, axis=0, keepdims=True)
         expected = sum(float(jnp.mean(jnp.square(q_lat[i] - target[i if pairing == "paired" else 0])))
                        for i in range(spec.critic_ensemble))
@@ -213,8 +218,8 @@ def test_a_policy_without_a_range_is_a_clear_error(policy):
     import dataclasses
     bare = dataclasses.replace(policy, metadata={})
     with pytest.raises(ValueError, match="agent_obs_range.json"):
-        A.spec_from_config(TrainConfig(), bare)
-    assert A.spec_from_config(TrainConfig(obs_normalization="none"), bare).obs_low is None
+        spec_from_config(TrainConfig(), bare)
+    assert spec_from_config(TrainConfig(obs_normalization="none"), bare).obs_low is None
 
 
 def test_old_configs_read_the_earlier_behaviour_and_bad_values_are_clear():

@@ -1,11 +1,16 @@
 """RL algorithms on the interval scaffold of `dlsrl_jax/loop.py`, one module each.
 
-  dlsrl_family.py  dlsrl, dsrl, dlsrl_rep, dsrl_sac, base (agent.py): steering the
-                   frozen generator through its latents
+  dlsrl_family.py  dlsrl, dsrl, dlsrl_rep, dsrl_sac, base: steering the frozen
+                   generator through its latents, on the package dlsrl/ (networks,
+                   latents, injection, losses, update)
   jsrl.py          JSRL: the frozen policy guides the first h steps, a SAC agent in the
                    action space acts for the rest (curriculum in jsrl_curriculum.py)
   dppo.py          DPPO: PPO on a copy of the generator's params through its DDPM
                    denoising MDP (denoising_mdp.py)
+
+Shared by all: common.py (the MLP, Adam, one gradient update), hparams.py (the float
+hyperparameters as a pytree), interface.py (what the loop needs), off_policy.py (UTD
+replay updates, the DLSRL family's and JSRL's).
 
 `make(cfg, env, policy)` returns the `interface.Algorithm` of `cfg.algo`.
 """

@@ -1,7 +1,8 @@
 """The DLSRL family on the interval scaffold: steering the frozen generator through its latents.
 
-dlsrl, dsrl (DSRL-NA), dlsrl_rep, dsrl_sac and base (agent.py holds the
-networks, losses and the update; docs/training.md the algorithm). Per
+dlsrl, dsrl (DSRL-NA), dlsrl_rep, dsrl_sac and base (the package algos/dlsrl/ holds
+the networks, latents, injection, losses and the update; docs/training.md the
+algorithm). Per
 iteration (Algorithm 1, lines 4-16): the actor samples (z, u) for the N envs
 (z ~ N(0, I) and no injection while the initial random-noise rollouts last),
 the frozen generator decodes one chunk per env, the chunk transitions go into
@@ -15,9 +16,12 @@ import jax.numpy as jnp
 
 from configs.train import TrainConfig, parse_inject_blocks
 from dlsrl_jax import adapter as adapter_lib
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import replay as replay_lib
-from dlsrl_jax.agent import AgentSpec
+from dlsrl_jax.algos.dlsrl.injection import adapter_features, injection_delta, with_injection_scale
+from dlsrl_jax.algos.dlsrl.latents import actor_latents, prior_latents
+from dlsrl_jax.algos.dlsrl.networks import init_agent
+from dlsrl_jax.algos.dlsrl.spec import AgentSpec, spec_from_config
+from dlsrl_jax.algos.dlsrl.update import METRIC_NAMES
 from dlsrl_jax.algos.interface import AlgoInit, Algorithm, empty_replay_row, replay_row
 from dlsrl_jax.algos.off_policy import replay_updates
 
@@ -47,15 +51,15 @@ def eval_latents(spec: AgentSpec, params, hp, base, obs, keys, deterministic: bo
     serves both.
     """
     def one(o, k):
-        prior = agent_lib.prior_latents(spec, 1, k).z[0]
+        prior = prior_latents(spec, 1, k).z[0]
         if not spec.learns:
             return prior, None
-        lat = agent_lib.actor_latents(spec, params.actor, hp, o[None], k, deterministic=deterministic)
+        lat = actor_latents(spec, params.actor, hp, o[None], k, deterministic=deterministic)
         z = jnp.where(base, prior, lat.z[0])
         if not spec.learns_u:
             return z, None
-        f = agent_lib.adapter_features(spec, params.mapper, lat.u)
-        return z, jnp.where(base, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj, lat.g)[0])
+        f = adapter_features(spec, params.mapper, lat.u)
+        return z, jnp.where(base, 0.0, injection_delta(spec, f, hp.lambda_inj, lat.g)[0])
 
     return jax.vmap(one)(obs, keys)
 
@@ -63,7 +67,7 @@ def eval_latents(spec: AgentSpec, params, hp, base, obs, keys, deterministic: bo
 def make(cfg: TrainConfig, env, policy) -> Algorithm:
     """The DLSRL-family algorithm `cfg.algo` for `policy` on `env`."""
     del env
-    spec = agent_lib.spec_from_config(cfg, policy)
+    spec = spec_from_config(cfg, policy)
     inject_mask = inject_mask_from(cfg, policy)
     n_envs = cfg.num_envs
     capacity = replay_lib.round_capacity(cfg.buffer_size, n_envs)
@@ -76,25 +80,25 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         (inj_ramp_updates; constant without)."""
         if spec.published:
             return hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, state.iteration * n_envs))
-        return agent_lib.with_injection_scale(hp, state.updates, cfg.actor_delay_updates)
+        return with_injection_scale(hp, state.updates, cfg.actor_delay_updates)
 
     def init(key, hp, gen_params):
         del gen_params
-        params, opt = agent_lib.init_agent(spec, key, hp)
+        params, opt = init_agent(spec, key, hp)
         return AlgoInit(params, opt, replay_lib.init_buffer(capacity, example_row(spec)))
 
     def act(state, hp, gen_params, obs, keys, warm):
         k_lat, k_prior = keys
         hp = scaled(state, hp)
-        prior = agent_lib.prior_latents(spec, n_envs, k_prior)
-        lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k_lat)
+        prior = prior_latents(spec, n_envs, k_prior)
+        lat = actor_latents(spec, state.params.actor, hp, obs, k_lat)
         prior_z = prior.z if not cfg.initial_noise_clip else jnp.clip(prior.z, -cfg.initial_noise_clip,
                                                                       cfg.initial_noise_clip)
         z = jnp.where(warm, prior_z, lat.z)
         delta = None
         if spec.learns_u:  # the initial rollouts inject nothing (DLSRL: gate code -1, a gate of 1e-4)
-            f = agent_lib.adapter_features(spec, state.params.mapper, lat.u)
-            delta = jnp.where(warm, 0.0, agent_lib.injection_delta(spec, f, hp.lambda_inj, lat.g))
+            f = adapter_features(spec, state.params.mapper, lat.u)
+            delta = jnp.where(warm, 0.0, injection_delta(spec, f, hp.lambda_inj, lat.g))
         actions = policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
         return actions, ({} if spec.has_action_critic else {"z": z})
 
@@ -112,7 +116,7 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
 
     return Algorithm(
         name=cfg.algo, learns=spec.learns, makes_updates=spec.learns and cfg.utd > 0,
-        metric_names=agent_lib.METRIC_NAMES, init=init, act=act, store=store,
+        metric_names=METRIC_NAMES, init=init, act=act, store=store,
         update_due=lambda iteration: iteration >= warmup,
         update=lambda state, hp, gen_params, key: updates_fn(state, scaled(state, hp), gen_params, key),
         eval_act=eval_act, diagnostics=diagnostics if spec.learns else None)
@@ -134,14 +138,14 @@ def injection_report(spec: AgentSpec, policy, inject_mask, state, hp, gen_params
     key = jax.random.fold_in(state.key, 0x0DE1)
     k_batch, k_lat = jax.random.split(key)
     obs = replay_lib.sample_rows(state.buffer, k_batch, REPORT_BATCH)["obs"]
-    lat = agent_lib.actor_latents(spec, state.params.actor, hp, obs, k_lat)
+    lat = actor_latents(spec, state.params.actor, hp, obs, k_lat)
     saturated = lambda x, bound=1.0: jnp.mean((jnp.abs(x) > 0.99 * bound).astype(jnp.float32))  # noqa: E731
     out = dict(runtime_scale=hp.lambda_inj, noise_saturation=saturated(lat.z, hp.noise_magnitude)
                if spec.learns_z else jnp.zeros(()))
     if not spec.learns_u:
         return out
-    f = agent_lib.adapter_features(spec, state.params.mapper, lat.u)
-    delta = agent_lib.injection_delta(spec, f, hp.lambda_inj, lat.g)
+    f = adapter_features(spec, state.params.mapper, lat.u)
+    delta = injection_delta(spec, f, hp.lambda_inj, lat.g)
     feature = adapter_lib.bounded_feature(spec.adapter, f) if spec.published else f
     hidden = policy.action_token_rms(jax.lax.stop_gradient(gen_params), obs, lat.z)
     blocks = [i for i in range(policy.num_blocks) if inject_mask is None or float(inject_mask[i]) > 0]

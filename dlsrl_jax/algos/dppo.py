@@ -47,9 +47,9 @@ import numpy as np
 from flax import struct
 
 from configs.train import TrainConfig
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos import denoising_mdp as mdp_lib
+from dlsrl_jax.algos.common import adam_init, adam_step
 from dlsrl_jax.algos.interface import AlgoInit, Algorithm, base_policy_chunks, empty_replay_row, replay_row
 from dlsrl_jax.generator import normalizer
 
@@ -227,8 +227,8 @@ def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSp
     """
     params, opt, stopped, count = carry
     (g_actor, g_value), (p_loss, v_loss, aux) = minibatch_gradients(params, batch, mdp, ppo, value_net)
-    actor, actor_opt = agent_lib.adam_step(params.actor, g_actor, opt.actor, hp.actor_lr)
-    value, value_opt = agent_lib.adam_step(params.value, g_value, opt.value, hp.critic_lr)
+    actor, actor_opt = adam_step(params.actor, g_actor, opt.actor, hp.actor_lr)
+    value, value_opt = adam_step(params.value, g_value, opt.value, hp.critic_lr)
     live = ~stopped
     actor_on = live & (updates_before + count >= ppo.actor_delay_updates)
     params = DppoParams(actor=_select(actor_on, actor, params.actor),
@@ -313,7 +313,7 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         del hp
         actor = jax.tree.map(jnp.array, jax.lax.stop_gradient(gen_params)["net"])  # theta starts at phi
         value = value_net.init(key, jnp.zeros((1, policy.obs_dim)))
-        opt = DppoOptStates(actor=agent_lib.adam_init(actor), value=agent_lib.adam_init(value))
+        opt = DppoOptStates(actor=adam_init(actor), value=adam_init(value))
         buffer = replay_lib.init_buffer(ppo.rollout_steps * n_envs, row)
         return AlgoInit(DppoParams(actor=actor, value=value), opt, buffer)
 

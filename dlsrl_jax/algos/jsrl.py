@@ -7,7 +7,7 @@ part guide, part agent; the executed chunk is what is stored). h is the one in
 force when the episode began (jsrl_curriculum.py moves it down stage by
 stage). The agent is off-policy SAC acting directly in the env's action space
 on chunks of the generator's length H: the project's SAC update
-(`agent.update_step` on its dsrl_sac path, whose action is the stored chunk)
+(`dlsrl.update.update_step` on its dsrl_sac path, whose action is the stored chunk)
 with the LayerNorm + Tanh MLPs of the presets, SAC's entropy regulariser and
 a squashed Gaussian bounded to the action box [-1, 1]^(H x d_a). Its replay
 holds every training transition, the guide's and its own: Q(o, a) learns the
@@ -26,10 +26,13 @@ import jax.numpy as jnp
 from flax import struct
 
 from configs.train import TrainConfig
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import replay as replay_lib
-from dlsrl_jax.agent import AgentSpec, Hparams
 from dlsrl_jax.algos import jsrl_curriculum as curriculum_lib
+from dlsrl_jax.algos.dlsrl.latents import actor_latents
+from dlsrl_jax.algos.dlsrl.networks import init_agent
+from dlsrl_jax.algos.dlsrl.spec import AgentSpec, spec_from_config
+from dlsrl_jax.algos.dlsrl.update import METRIC_NAMES
+from dlsrl_jax.algos.hparams import Hparams
 from dlsrl_jax.algos.interface import AlgoInit, Algorithm, base_policy_chunks, empty_replay_row, replay_row
 from dlsrl_jax.algos.off_policy import replay_updates
 
@@ -43,8 +46,8 @@ class JsrlState:
 
 
 def sac_spec(cfg: TrainConfig, policy) -> AgentSpec:
-    """The exploration agent: agent.py's SAC on a stored chunk (dsrl_sac), here the action chunk."""
-    return dataclasses.replace(agent_lib.spec_from_config(cfg, policy), algo="dsrl_sac",
+    """The exploration agent: the DLSRL family's SAC on a stored chunk (dsrl_sac), here the action chunk."""
+    return dataclasses.replace(spec_from_config(cfg, policy), algo="dsrl_sac",
                                latent_regulariser="entropy")
 
 
@@ -76,8 +79,7 @@ def guide_chunk(policy, gen_params, obs: jax.Array, key) -> jax.Array:
 def agent_chunk(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key,
                 deterministic: bool = False) -> jax.Array:
     """The exploration agent's chunk in [-1, 1]^(H x d_a) (its squashed means if deterministic)."""
-    return agent_lib.actor_latents(spec, actor_params, sac_hparams(hp), obs, key,
-                                   deterministic=deterministic).z
+    return actor_latents(spec, actor_params, sac_hparams(hp), obs, key, deterministic=deterministic).z
 
 
 def make(cfg: TrainConfig, env, policy) -> Algorithm:
@@ -92,7 +94,7 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
 
     def init(key, hp, gen_params):
         del gen_params
-        params, opt = agent_lib.init_agent(spec, key, hp)
+        params, opt = init_agent(spec, key, hp)
         cur = curriculum_lib.init_curriculum(cur_spec)
         h = jnp.full((n_envs,), curriculum_lib.guide_steps(cur_spec, cur), jnp.int32)
         buffer = replay_lib.init_buffer(capacity, empty_replay_row(spec.obs_dim, spec.z_shape))
@@ -131,7 +133,7 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
                 "curriculum_stage": cur.stage.astype(jnp.float32)}
 
     return Algorithm(
-        name="jsrl", learns=True, makes_updates=cfg.utd > 0, metric_names=agent_lib.METRIC_NAMES,
+        name="jsrl", learns=True, makes_updates=cfg.utd > 0, metric_names=METRIC_NAMES,
         init=init, act=act, store=store, update_due=lambda iteration: iteration >= warmup,
         update=replay_updates(spec, policy, None, cfg.utd, cfg.actor_delay_updates,
                               prepare_batch=sac_batch, prepare_hparams=sac_hparams),

@@ -2,7 +2,7 @@
 
 Shared by the DLSRL family (`dlsrl_family.py`) and JSRL's SAC agent
 (`jsrl.py`): each update draws a uniform minibatch of chunk transitions and
-runs `agent.update_step` (critic TD, distillation where the algorithm has it,
+runs `dlsrl.update.update_step` (critic TD, distillation where the algorithm has it,
 actor + mapper, temperature, Polyak targets). With DSRL's schedule
 (`distill_schedule=after_updates`) the distillation steps follow the K updates,
 each on its own minibatch, instead of one inside each update.
@@ -15,9 +15,9 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from dlsrl_jax import agent as agent_lib
 from dlsrl_jax import replay as replay_lib
-from dlsrl_jax.agent import AgentSpec
+from dlsrl_jax.algos.dlsrl.spec import AgentSpec
+from dlsrl_jax.algos.dlsrl.update import distill_step, metrics_finite, update_step
 
 
 def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_updates: int,
@@ -26,7 +26,7 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
     """An `Algorithm.update`: `utd` minibatch updates of one agent's params and optimiser states.
 
     actor_delay_updates: the first that many updates of the run train the critics only
-    (agent.update_step's actor_active). prepare_batch / prepare_hparams adapt a replay
+    (update_step's actor_active). prepare_batch / prepare_hparams adapt a replay
     minibatch and the hyperparameters to what `spec`'s update expects (JSRL: SAC on the
     stored actions). Returns (state, mean metrics, all losses finite, utd).
     """
@@ -43,10 +43,9 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
             if prepare_batch is not None:
                 batch = prepare_batch(batch)
             active = state.updates + i >= actor_delay_updates
-            params, opt, m = agent_lib.update_step(spec, policy, inject_mask, params, opt, hp_update,
-                                                   gen_params, batch, k_update, actor_active=active,
-                                                   distill=not distill_after)
-            m["finite"] = agent_lib.metrics_finite(m).astype(jnp.float32)
+            params, opt, m = update_step(spec, policy, inject_mask, params, opt, hp_update, gen_params, batch,
+                                         k_update, actor_active=active, distill=not distill_after)
+            m["finite"] = metrics_finite(m).astype(jnp.float32)
             return (params, opt, key), m
 
         (params, opt, key), ms = jax.lax.scan(one, (state.params, state.opt, key),
@@ -64,8 +63,8 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
             params, opt, key = carry
             key, k_batch, k_distill = jax.random.split(key, 3)
             obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
-            params, opt, d_loss = agent_lib.distill_step(spec, policy, inject_mask, params, opt, hp, gen_params,
-                                                         obs, k_distill)
+            params, opt, d_loss = distill_step(spec, policy, inject_mask, params, opt, hp, gen_params, obs,
+                                               k_distill)
             return (params, opt, key), d_loss
 
         (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)

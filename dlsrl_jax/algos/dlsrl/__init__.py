@@ -1,0 +1,50 @@
+"""The DLSRL family: dual-latent actor, adapter feature mapper, critics, losses, update.
+
+Paper symbols (Section III; equation numbers as in the compiled paper, Eqs. 1-10):
+  pi_theta(z, u | o)   dual-latent actor (Eq. 4); `actor_params` = theta
+  A_omega(u) = f       adapter feature mapper (Eq. 5); `mapper_params` = omega
+  G_phi(o, z, delta)   frozen generator (Eqs. 6-8); its params are an argument
+                       of every function here and never reach an optimiser
+  Q_act(o, a)          action-space critic, TD on replayed chunks; psi
+  Q_lat(o, z, f)       latent critic, distilled from Q_act (Eq. 9); nu
+
+The family of algorithms is one code path selected by `AgentSpec.algo`:
+  dlsrl      z and u learned; Q_act by TD, Q_lat(o, z, f) distilled.
+  dsrl       DSRL-NA: z learned, no u, no injection; Q_lat(o, z) distilled.
+  dlsrl_rep  u learned, z ~ N(0, I) always; Q_lat(o, z, f) distilled.
+  dsrl_sac   SAC whose action is z: Q_lat(o, z) trained by TD on the stored z
+             (no Q_act, no distillation, no decode in the update).
+  base       nothing learned (evaluation of the frozen policy only).
+
+Modules, by idea:
+  spec.py           AgentSpec (static: algorithm, shapes, widths) from a run's config
+  distributions.py  ScaledTanhNormal, the latents' distribution (sample, mode, log-densities)
+  networks.py       actor, mapper, critic ensembles; AgentParams, AgentOptStates, init_agent
+  latents.py        Latents, actor_latents (Eq. 4), prior_latents, the gate code
+  injection.py      f = A(u) (Eq. 5), delta and its scale (Eq. 8), a = G(o, z, delta) (Eq. 6)
+  losses.py         TD target and critic loss, distillation (Eq. 9), actor (Eq. 10), alpha
+  update.py         critic_steps, distill_step, update_step (Algorithm 1, lines 8-14)
+The family on the loop's interface is algos/dlsrl_family.py; the float hyperparameters
+(Hparams) are algos/hparams.py, the MLP and Adam algos/common.py.
+
+Choices where the paper is silent (documented in docs/training.md):
+  * Both latents are tanh-squashed Gaussians: z in [-m, m]^(H x d_a) with m
+    the noise magnitude (DSRL-NA bounds the noise to [-1, 1]), u in
+    [-1, 1]^(d_u).
+  * Entropy (Eq. 10) uses log pi^z only. dlsrl_rep has no learned z branch,
+    so there the u branch carries the entropy term (the only learned one).
+  * The mapper is an MLP u -> d_h whose output is one residual shared by the
+    N_a action tokens (DLSRL's public config); its last layer starts with
+    std 1e-3 so that f ~ 0 and the generator starts at the base policy.
+    `mapper_shared_tokens=False` (`--per-token-features`) gives one residual
+    per token, f in R^(N_a x d_h) as the paper writes it. `mapper_bound`
+    "none" (the paper) leaves f = A_omega(u) unbounded, "tanh" bounds it to
+    [-1, 1] (the CPU preset).
+  * Q_lat is an ensemble of 2 heads like Q_act; each head regresses the same
+    distillation target, min over Q_act's heads (conservative, as SAC's
+    target). The actor maximises the min over Q_lat's heads.
+  * Networks: MLPs with LayerNorm + Tanh after every hidden layer (DSRL).
+    `matmul_dtype` "bfloat16" computes their Dense matmuls in bf16 (float32
+    params, biases, LayerNorm, Tanh and outputs; dlsrl_jax/precision.py);
+    "float32" (default) is the computation of before, bit for bit.
+"""
