@@ -8,7 +8,7 @@
   dppo.py          DPPO: PPO on a copy of the generator's params through its DDPM
                    denoising MDP (denoising_mdp.py)
 
-Shared by all: common.py (the MLP, Adam, one gradient update), hparams.py (the float
+Shared: common.py (the MLP, Adam, one gradient update), hparams.py (the float
 hyperparameters as a pytree), interface.py (what the loop needs), off_policy.py (UTD
 replay updates, the DLSRL family's and JSRL's).
 

@@ -86,6 +86,7 @@ def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, ke
     deterministic=True gives the squashed means (evaluation); a prior z is then
     still drawn from `key` (DLSRL-Rep and the base policy sample their noise).
     """
+    chex.assert_shape(obs, (None, spec.obs_dim))
     b = obs.shape[0]
     k_z, k_u, k_prior = jax.random.split(key, 3)
     zero = jnp.zeros((b,), jnp.float32)

@@ -32,6 +32,7 @@ def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat
     (time limit) is not terminal: it bootstraps. k = executed steps of the chunk.
     """
     next_obs = batch["next_obs"]
+    chex.assert_shape([batch["reward"], batch["terminal"], batch["discount_steps"]], (next_obs.shape[0],))
     if spec.has_action_critic:
         q_next = q_act_values(spec, params.q_act_target, next_obs, next_actions)
     else:  # dsrl_sac: the critic's action is the noise itself
@@ -78,6 +79,7 @@ def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs:
     in dim(z) = 28 (a Gaussian's norm concentrates near sqrt(28)): without it the
     actor can move, e.g. shrink its noise, into a region Q_lat only extrapolates.
     """
+    chex.assert_shape(obs, (None, spec.obs_dim))
     b = obs.shape[0]
     k_z, k_u = jax.random.split(key)
     z_hat = jax.random.normal(k_z, (b,) + spec.z_shape)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+import chex
 import jax
 import jax.numpy as jnp
 
@@ -136,6 +137,8 @@ def update_step(spec: AgentSpec, policy, inject_mask, params: AgentParams, opt: 
     """
     k_td, k_distill, k_actor = jax.random.split(key, 3)
     obs = batch["obs"]
+    chex.assert_shape([obs, batch["next_obs"]], (None, spec.obs_dim))
+    chex.assert_shape(batch["actions"], (obs.shape[0],) + spec.z_shape)
     params, opt, (c_loss, d_loss, target) = critic_steps(spec, policy, inject_mask, params, opt, hp,
                                                          gen_params, batch, k_td, k_distill, distill)
     params, opt, (a_loss, reg, logp) = _actor_and_alpha_steps(spec, params, opt, hp, obs, k_actor, actor_active)
