@@ -28,7 +28,7 @@ GROUP_TITLES = {
     "run": None,
     "adapter": "adapter (u -> f = A_omega(u) -> delta = lambda_inj f, Eqs. 5 and 8)",
     "published": "the authors' code (DSRL-NA, DLSRL's published adapter), each with the earlier behaviour as "
-                 "an option; docs/training.md has the table",
+    "an option; docs/training.md has the table",
     "evaluation": "evaluation (reporting and selection episodes of --eval-seed)",
     "jsrl": "baselines (--algo=jsrl, --algo=dppo; ignored by the other algorithms)",
     "dppo": "baselines (--algo=jsrl, --algo=dppo; ignored by the other algorithms)",
@@ -44,13 +44,18 @@ def _layer_default(name: str) -> str:
     """Where a field's value comes from when not given: the task, the scale preset, or its default."""
     if name in config_lib.task_values(tasks_lib.TASKS[config_lib.TrainConfig.env]):
         text = ", ".join(f"{k}: {config_lib.task_values(t)[name]}" for k, t in tasks_lib.TASKS.items())
-        scaled = (" at the published initial rollouts, scaled by the run's"
-                  if name in config_lib.SCALED_BY_INITIAL_ROLLOUTS else "")
+        scaled = (
+            " at the published initial rollouts, scaled by the run's"
+            if name in config_lib.SCALED_BY_INITIAL_ROLLOUTS
+            else ""
+        )
         return f"default: per task ({text}){scaled}"
     base = getattr(config_lib.TrainConfig, name)
     if any(name in preset for preset in presets_lib.PRESETS.values()):
-        vals = [f"{k}: {'per task' if v == 'task' else v}"
-                for k, v in ((k, p.get(name, base)) for k, p in presets_lib.PRESETS.items())]
+        vals = [
+            f"{k}: {'per task' if v == 'task' else v}"
+            for k, v in ((k, p.get(name, base)) for k, p in presets_lib.PRESETS.items())
+        ]
         return "default from --preset (" + ", ".join(vals) + ")"
     return f"default: {base}"
 
@@ -93,40 +98,71 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
             kw = {"type": kinds[name], "default": s.flag_default}
             if s.cli_choices:
                 kw["choices"] = s.choices
-        groups[s.group].add_argument(flag, dest=name, help=flag_help(name, s), **kw)
+        groups[s.group].add_argument(flag, *s.aliases, dest=name, help=flag_help(name, s), **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI: a flag per config field (TrainConfig's declarations), then how and where it runs."""
     p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="Per-task defaults (discount, UTD, initial random iterations, steps at gpu scale): "
-               + "; ".join(f"{k}: gamma={t.discount}, utd={t.utd}, init={t.initial_random_iterations}, "
-                           f"steps={t.steps}" for k, t in tasks_lib.TASKS.items())
-               + ". --algo=jsrl and --algo=dppo replace some preset values: " + "; ".join(
-                   f"{algo} {preset}: " + ", ".join(f"{k}={v}" for k, v in values.items())
-                   for algo, by_preset in presets_lib.ALGO_PRESETS.items()
-                   for preset, values in by_preset.items()))
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="Per-task defaults (discount, UTD, initial rollout iterations, steps at gpu scale): "
+        + "; ".join(
+            f"{k}: gamma={t.discount}, utd={t.utd}, init={t.initial_rollout_iterations}, steps={t.steps}"
+            for k, t in tasks_lib.TASKS.items()
+        )
+        + ". --algo=jsrl and --algo=dppo replace some preset values: "
+        + "; ".join(
+            f"{algo} {preset}: " + ", ".join(f"{k}={v}" for k, v in values.items())
+            for algo, by_preset in presets_lib.ALGO_PRESETS.items()
+            for preset, values in by_preset.items()
+        ),
+    )
     _add_config_flags(p)
     a = p.add_argument
     a("--no-progress", action="store_true", help="no progress bar and no phase lines")
-    a("--compile-cache", default="auto", metavar="DIR", help="folder of XLA's persistent compilation "
-      "cache, so that a second run of the same shapes skips compiling: 'auto' keeps one already set "
-      "(JAX_COMPILATION_CACHE_DIR) or uses ~/.cache/dlsrl_jax/xla; 'none' sets no folder "
-      "(default: %(default)s)")
+    a(
+        "--compile-cache",
+        default="auto",
+        metavar="DIR",
+        help="folder of XLA's persistent compilation "
+        "cache, so that a second run of the same shapes skips compiling: 'auto' keeps one already set "
+        "(JAX_COMPILATION_CACHE_DIR) or uses ~/.cache/dlsrl_jax/xla; 'none' sets no folder "
+        "(default: %(default)s)",
+    )
     g = p.add_argument_group("devices and hosts (dlsrl_jax/distributed.py)")
-    g.add_argument("--devices", type=int, default=0, help="devices to spread the run over, in "
-                   "[1, number of devices]; 0 = all (a sweep uses the largest count that divides its "
-                   "agents) (default: %(default)s)")
-    g.add_argument("--shard", default="agents", help="what is split over the devices: 'agents' "
-                   "(the vmapped agents of a sweep) or 'envs' (one large run: training envs and replay "
-                   "split, networks replicated, gradients averaged) (default: %(default)s)")
-    g.add_argument("--coordinator", default=None, help="multi-host: host:port of process 0 "
-                   "(or env DLSRL_COORDINATOR_ADDRESS); omit on one host")
-    g.add_argument("--num-processes", type=int, default=None, help="multi-host: number of "
-                   "processes, >= 1 (or env DLSRL_NUM_PROCESSES)")
-    g.add_argument("--process-id", type=int, default=None, help="multi-host: this process's "
-                   "index in [0, num_processes) (or env DLSRL_PROCESS_ID)")
+    g.add_argument(
+        "--devices",
+        type=int,
+        default=0,
+        help="devices to spread the run over, in "
+        "[1, number of devices]; 0 = all (a sweep uses the largest count that divides its "
+        "agents) (default: %(default)s)",
+    )
+    g.add_argument(
+        "--shard",
+        default="agents",
+        help="what is split over the devices: 'agents' "
+        "(the vmapped agents of a sweep) or 'envs' (one large run: training envs and replay "
+        "split, networks replicated, gradients averaged) (default: %(default)s)",
+    )
+    g.add_argument(
+        "--coordinator",
+        default=None,
+        help="multi-host: host:port of process 0 (or env DLSRL_COORDINATOR_ADDRESS); omit on one host",
+    )
+    g.add_argument(
+        "--num-processes",
+        type=int,
+        default=None,
+        help="multi-host: number of processes, >= 1 (or env DLSRL_NUM_PROCESSES)",
+    )
+    g.add_argument(
+        "--process-id",
+        type=int,
+        default=None,
+        help="multi-host: this process's index in [0, num_processes) (or env DLSRL_PROCESS_ID)",
+    )
     return p
 
 
@@ -138,7 +174,8 @@ def cluster_from_args(args: argparse.Namespace):
     cluster = distributed.ClusterConfig(
         coordinator_address=args.coordinator or env.coordinator_address,
         num_processes=args.num_processes if args.num_processes is not None else env.num_processes,
-        process_id=args.process_id if args.process_id is not None else env.process_id)
+        process_id=args.process_id if args.process_id is not None else env.process_id,
+    )
     cluster.validate()
     return cluster
 
@@ -173,14 +210,14 @@ def default_out(cfg: config_lib.TrainConfig) -> pathlib.Path:
 
 
 def load_base_policy(cfg: config_lib.TrainConfig):
-    """The frozen generator of `cfg` (dlsrl_jax.sweep.load_base_policy; tests replace this name)."""
-    from dlsrl_jax import sweep
+    """The frozen generator of `cfg` (dlsrl_jax.driver.load_base_policy; tests replace this name)."""
+    from dlsrl_jax import driver
 
-    return sweep.load_base_policy(cfg)
+    return driver.load_base_policy(cfg)
 
 
 def best_row(rows: list[dict]) -> dict | None:
-    """The evaluation `checkpoints/best` holds: the first with the highest selection success (sweep._save_if_best)."""
+    """The evaluation `checkpoints/best` holds: the first with the highest selection success (driver._save_if_best)."""
     best = None
     for row in rows[1:]:
         score = row.get("selection_success_rate")
@@ -192,13 +229,17 @@ def best_row(rows: list[dict]) -> dict | None:
 def closing_line(cfg: config_lib.TrainConfig, agent, rows: list[dict], wall_time: float) -> str:
     """One agent's result: the base policy, the final policy and checkpoints/best, each on the reporting episodes."""
     base, final = rows[0]["success_rate"], rows[-1]["success_rate"]
-    text = (f"{agent.name}: base {100 * base:.0f}% -> final {100 * final:.0f}% on {cfg.eval_episodes} reporting "
-            f"episodes (eval seed {cfg.eval_seed}), {rows[-1]['env_steps']} env steps")
+    text = (
+        f"{agent.name}: base {100 * base:.0f}% -> final {100 * final:.0f}% on {cfg.eval_episodes} reporting "
+        f"episodes (eval seed {cfg.eval_seed}), {rows[-1]['env_steps']} env steps"
+    )
     best = best_row(rows)
     if best is not None:
-        text += (f"; checkpoints/best (chosen on {cfg.selection_episodes} selection episodes: "
-                 f"{100 * best['selection_success_rate']:.0f}% at {best['env_steps']} env steps) "
-                 f"{100 * best['success_rate']:.0f}% on the reporting ones")
+        text += (
+            f"; checkpoints/best (chosen on {cfg.selection_episodes} selection episodes: "
+            f"{100 * best['selection_success_rate']:.0f}% at {best['env_steps']} env steps) "
+            f"{100 * best['success_rate']:.0f}% on the reporting ones"
+        )
     return text + f", {wall_time:.0f} s -> {agent.directory}"
 
 
@@ -213,6 +254,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.devices < 0:
             raise ValueError(f"--devices={args.devices}: must be >= 0 (0 = all devices)")
         from dlsrl_jax import distributed
+
         if args.shard not in distributed.LAYOUTS:
             raise ValueError(f"--shard={args.shard!r}: choose one of {distributed.LAYOUTS}")
     except ValueError as err:
@@ -224,8 +266,10 @@ def main(argv: list[str] | None = None) -> int:
     say = (lambda text: None) if args.no_progress else (lambda text: print(text, file=sys.stderr, flush=True))
     try:
         cache = compile_cache.use_compile_cache(args.compile_cache)
-        say(f"{cfg.algo} on {cfg.env}, {cfg.steps:,} env steps, {cfg.seeds} seed(s); run folder {out}; "
-            f"compile cache {cache or 'off'}")
+        say(
+            f"{cfg.algo} on {cfg.env}, {cfg.steps:,} env steps, {cfg.seeds} seed(s); run folder {out}; "
+            f"compile cache {cache or 'off'}"
+        )
         say(f"loading the frozen {cfg.generator} base policy and building the {cfg.env} model ...")
         policy = load_base_policy(cfg)
         config_lib.parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
@@ -240,18 +284,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
 
-    from dlsrl_jax import sweep
+    from dlsrl_jax import driver
 
     try:
-        num_agents = len(sweep.enumerate_agents(cfg, pathlib.Path(out)))
-        placement = distributed.plan_placement(num_agents, cfg.num_envs, devices=args.devices or None,
-                                               layout=args.shard)
-        result = sweep.run_training(cfg, env, policy, out, progress=not args.no_progress,
-                                    placement=placement)
+        num_agents = len(driver.enumerate_agents(cfg, pathlib.Path(out)))
+        placement = distributed.plan_placement(
+            num_agents, cfg.num_envs, devices=args.devices or None, layout=args.shard
+        )
+        result = driver.run_training(cfg, env, policy, out, progress=not args.no_progress, placement=placement)
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    except (FileExistsError, sweep.ResumeMismatchError) as err:
+    except (FileExistsError, driver.ResumeMismatchError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     for a in result.agents:

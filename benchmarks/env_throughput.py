@@ -26,117 +26,133 @@ sys.path.insert(0, ".")  # run from the repository root
 
 
 def _bench(fn, *args, repeats: int):
-  import jax
-  jax.block_until_ready(fn(*args))  # compile + warm up
-  best = float("inf")
-  for _ in range(repeats):
-    t = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    best = min(best, time.perf_counter() - t)
-  return best
+    import jax
+
+    jax.block_until_ready(fn(*args))  # compile + warm up
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
 
 
 def measure(env_name: str, batch: int, steps: int, repeats: int, physics: dict):
-  import jax
-  import jax.numpy as jnp
-  from mujoco import mjx
+    import jax
+    from mujoco import mjx
 
-  import envs
-  from envs import scene
-  env = envs.make(env_name, **physics)
-  keys = jax.random.split(jax.random.PRNGKey(0), batch)
-  states = jax.jit(jax.vmap(env.reset))(keys)
+    import envs
+    from envs import scene
 
-  def env_roll(state, key):
-    def body(s, k):
-      return env.step(s, jax.random.uniform(k, (7,), minval=-1.0, maxval=1.0)), ()
-    s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-    return s.obs
+    env = envs.make(env_name, **physics)
+    keys = jax.random.split(jax.random.PRNGKey(0), batch)
+    states = jax.jit(jax.vmap(env.reset))(keys)
 
-  def raw_roll(d):
-    d = jax.lax.fori_loop(0, steps * scene.SUBSTEPS, lambda _, x: mjx.step(env.sys, x), d)
-    return d.qpos
+    def env_roll(state, key):
+        def body(s, k):
+            return env.step(s, jax.random.uniform(k, (7,), minval=-1.0, maxval=1.0)), ()
 
-  f_env = jax.jit(jax.vmap(env_roll))
-  f_raw = jax.jit(jax.vmap(raw_roll))
-  t_env = _bench(f_env, states, keys, repeats=repeats)
-  t_raw = _bench(f_raw, states.pipeline_state, repeats=repeats)
-  return batch * steps / t_env, batch * steps / t_raw
+        s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
+        return s.obs
+
+    def raw_roll(d):
+        d = jax.lax.fori_loop(0, steps * scene.SUBSTEPS, lambda _, x: mjx.step(env.sys, x), d)
+        return d.qpos
+
+    f_env = jax.jit(jax.vmap(env_roll))
+    f_raw = jax.jit(jax.vmap(raw_roll))
+    t_env = _bench(f_env, states, keys, repeats=repeats)
+    t_raw = _bench(f_raw, states.pipeline_state, repeats=repeats)
+    return batch * steps / t_env, batch * steps / t_raw
 
 
 def classic(env_name: str, steps: int, physics: dict):
-  """Classic mujoco.mj_step on one core from a reset state, ctrl held."""
-  import jax
-  import mujoco
-  import numpy as np
+    """Classic mujoco.mj_step on one core from a reset state, ctrl held."""
+    import jax
+    import mujoco
+    import numpy as np
 
-  import envs
-  from envs import scene
-  env = envs.make(env_name, **physics)
-  s = jax.jit(env.reset)(jax.random.PRNGKey(0))
-  m = env.mj_model
-  d = mujoco.MjData(m)
-  d.qpos[:] = np.asarray(s.pipeline_state.qpos)
-  d.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
-  mujoco.mj_forward(m, d)
-  n = steps * scene.SUBSTEPS
-  t = time.perf_counter()
-  for _ in range(n):
-    mujoco.mj_step(m, d)
-  return steps / (time.perf_counter() - t)
+    import envs
+    from envs import scene
+
+    env = envs.make(env_name, **physics)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+    d.ctrl[:] = np.asarray(s.pipeline_state.ctrl)
+    mujoco.mj_forward(m, d)
+    n = steps * scene.SUBSTEPS
+    t = time.perf_counter()
+    for _ in range(n):
+        mujoco.mj_step(m, d)
+    return steps / (time.perf_counter() - t)
 
 
 def main(argv=None) -> None:
-  import envs
-  p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-  p.add_argument("--envs", default=",".join(envs.ENV_NAMES),
-                 help=f"comma-separated subset of {envs.ENV_NAMES}")
-  p.add_argument("--batch-sizes", default="16,64,256",
-                 help="comma-separated batch sizes (each 1..65536)")
-  p.add_argument("--steps", type=int, default=50, help="control steps per timed rollout (1..2000)")
-  p.add_argument("--repeats", type=int, default=2, help="timed repeats, best kept (1..20)")
-  p.add_argument("--classic-steps", type=int, default=400,
-                 help="control steps for the classic mj_step timing (0 skips it)")
-  p.add_argument("--cone", default=None, choices=("elliptic", "pyramidal"),
-                 help="override the friction cone (default: the env's)")
-  p.add_argument("--out", default=None, help="optional JSON file for the results")
-  a = p.parse_args(argv)
-  names = [n for n in a.envs.split(",") if n]
-  bad = [n for n in names if n not in envs.ENV_NAMES]
-  if bad:
-    p.error(f"unknown env(s) {bad}; available: {envs.ENV_NAMES}")
-  try:
-    batches = [int(b) for b in a.batch_sizes.split(",") if b]
-  except ValueError:
-    p.error("--batch-sizes must be comma-separated integers")
-  if not batches or any(not 1 <= b <= 65536 for b in batches):
-    p.error("--batch-sizes must each be in 1..65536")
-  if not 1 <= a.steps <= 2000 or not 1 <= a.repeats <= 20 or a.classic_steps < 0:
-    p.error("--steps in 1..2000, --repeats in 1..20, --classic-steps >= 0")
-  physics = {"cone": a.cone} if a.cone else {}
+    import envs
 
-  import jax
-  dev = jax.devices()[0]
-  machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
-  print(f"# device: {dev.platform} {getattr(dev, 'device_kind', '')}; host: {machine}; "
-        f"jax {jax.__version__}; physics overrides: {physics or 'none'}")
-  print(f"{'env':<11} {'batch':>6} {'env steps/s':>12} {'raw mjx':>12} {'overhead':>9} "
-        f"{'classic 1 core':>15}")
-  results = []
-  for name in names:
-    cl = classic(name, a.classic_steps, physics) if a.classic_steps else float("nan")
-    for b in batches:
-      env_rate, raw_rate = measure(name, b, a.steps, a.repeats, physics)
-      row = dict(env=name, batch=b, env_steps_per_s=env_rate, raw_mjx_steps_per_s=raw_rate,
-                 overhead=1.0 - env_rate / raw_rate, classic_steps_per_s=cl,
-                 device=f"{dev.platform} {getattr(dev, 'device_kind', '')}")
-      results.append(row)
-      print(f"{name:<11} {b:>6} {env_rate:>12.0f} {raw_rate:>12.0f} {row['overhead']:>8.1%} "
-            f"{cl:>15.0f}", flush=True)
-      if a.out:  # after every row, so a run cut off by a time limit keeps what it measured
-        with open(a.out, "w") as f:
-          json.dump(results, f, indent=1)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--envs", default=",".join(envs.ENV_NAMES), help=f"comma-separated subset of {envs.ENV_NAMES}")
+    p.add_argument("--batch-sizes", default="16,64,256", help="comma-separated batch sizes (each 1..65536)")
+    p.add_argument("--steps", type=int, default=50, help="control steps per timed rollout (1..2000)")
+    p.add_argument("--repeats", type=int, default=2, help="timed repeats, best kept (1..20)")
+    p.add_argument(
+        "--classic-steps", type=int, default=400, help="control steps for the classic mj_step timing (0 skips it)"
+    )
+    p.add_argument(
+        "--cone",
+        default=None,
+        choices=("elliptic", "pyramidal"),
+        help="override the friction cone (default: the env's)",
+    )
+    p.add_argument("--out", default=None, help="optional JSON file for the results")
+    a = p.parse_args(argv)
+    names = [n for n in a.envs.split(",") if n]
+    bad = [n for n in names if n not in envs.ENV_NAMES]
+    if bad:
+        p.error(f"unknown env(s) {bad}; available: {envs.ENV_NAMES}")
+    try:
+        batches = [int(b) for b in a.batch_sizes.split(",") if b]
+    except ValueError:
+        p.error("--batch-sizes must be comma-separated integers")
+    if not batches or any(not 1 <= b <= 65536 for b in batches):
+        p.error("--batch-sizes must each be in 1..65536")
+    if not 1 <= a.steps <= 2000 or not 1 <= a.repeats <= 20 or a.classic_steps < 0:
+        p.error("--steps in 1..2000, --repeats in 1..20, --classic-steps >= 0")
+    physics = {"cone": a.cone} if a.cone else {}
+
+    import jax
+
+    dev = jax.devices()[0]
+    machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+    print(
+        f"# device: {dev.platform} {getattr(dev, 'device_kind', '')}; host: {machine}; "
+        f"jax {jax.__version__}; physics overrides: {physics or 'none'}"
+    )
+    print(f"{'env':<11} {'batch':>6} {'env steps/s':>12} {'raw mjx':>12} {'overhead':>9} {'classic 1 core':>15}")
+    results = []
+    for name in names:
+        cl = classic(name, a.classic_steps, physics) if a.classic_steps else float("nan")
+        for b in batches:
+            env_rate, raw_rate = measure(name, b, a.steps, a.repeats, physics)
+            row = dict(
+                env=name,
+                batch=b,
+                env_steps_per_s=env_rate,
+                raw_mjx_steps_per_s=raw_rate,
+                overhead=1.0 - env_rate / raw_rate,
+                classic_steps_per_s=cl,
+                device=f"{dev.platform} {getattr(dev, 'device_kind', '')}",
+            )
+            results.append(row)
+            print(
+                f"{name:<11} {b:>6} {env_rate:>12.0f} {raw_rate:>12.0f} {row['overhead']:>8.1%} {cl:>15.0f}", flush=True
+            )
+            if a.out:  # after every row, so a run cut off by a time limit keeps what it measured
+                with open(a.out, "w") as f:
+                    json.dump(results, f, indent=1)
 
 
 if __name__ == "__main__":
-  main()
+    main()

@@ -31,6 +31,7 @@ sys.path.insert(0, ".")  # run from the repository root
 
 def parse_args(argv=None) -> argparse.Namespace:
     import envs
+
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="can_mjx", choices=envs.ENV_NAMES, help="task port")
     p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"), help="base policy")
@@ -45,6 +46,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 def _timed(fn, *args) -> tuple[float, float, object]:
     """(compile + first run, second run) seconds, and the second run's output."""
     import jax
+
     t = time.perf_counter()
     jax.block_until_ready(fn(*args))
     first = time.perf_counter() - t
@@ -71,11 +73,13 @@ def breakdown(env_name: str, generator_kind: str, n: int) -> dict:
     def decodes(params, obs, key):
         def body(total, k):  # the running sum keeps every decode live
             return total + base_policy_chunks(policy, params, obs, jax.random.split(k, n)).sum(), None
+
         return jax.lax.scan(body, jnp.float32(0), jax.random.split(key, chunks))[0]
 
     def physics(state):
         def body(s, _):
             return jax.vmap(env.step)(s, jnp.zeros((n, env.action_size))), None
+
         return jax.lax.scan(body, state, None, length=env.max_episode_steps)[0].obs
 
     def act(obs, keys):
@@ -84,15 +88,22 @@ def breakdown(env_name: str, generator_kind: str, n: int) -> dict:
     def idle_act(obs, keys):
         return jnp.zeros((obs.shape[0], policy.horizon, env.action_size))
 
-    out = dict(env=env_name, generator=generator_kind, episodes=n, max_steps=env.max_episode_steps,
-               chunks=chunks, horizon=policy.horizon, machine=platform.processor() or platform.machine(),
-               device=str(jax.devices()[0]))
-    for name, fn, args in (("decode", jax.jit(decodes), (policy.params, states.obs, jax.random.PRNGKey(1))),
-                           ("physics", jax.jit(physics), (states,)),
-                           ("idle", jax.jit(lambda e: loop_lib.rollout_episodes(env, idle_act, e, policy.horizon)),
-                            (episodes,)),
-                           ("rollout", jax.jit(lambda e: loop_lib.rollout_episodes(env, act, e, policy.horizon)),
-                            (episodes,))):
+    out = dict(
+        env=env_name,
+        generator=generator_kind,
+        episodes=n,
+        max_steps=env.max_episode_steps,
+        chunks=chunks,
+        horizon=policy.horizon,
+        machine=platform.processor() or platform.machine(),
+        device=str(jax.devices()[0]),
+    )
+    for name, fn, args in (
+        ("decode", jax.jit(decodes), (policy.params, states.obs, jax.random.PRNGKey(1))),
+        ("physics", jax.jit(physics), (states,)),
+        ("idle", jax.jit(lambda e: loop_lib.rollout_episodes(env, idle_act, e, policy.horizon)), (episodes,)),
+        ("rollout", jax.jit(lambda e: loop_lib.rollout_episodes(env, act, e, policy.horizon)), (episodes,)),
+    ):
         first, run, result = _timed(fn, *args)
         out[name] = dict(first_s=round(first, 2), run_s=round(run, 2))
         print(f"{name}: {run:.1f} s (compile + first run {first:.1f} s)", flush=True)

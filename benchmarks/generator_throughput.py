@@ -53,15 +53,13 @@ def time_samplers(args, matmul_dtype: str) -> list[tuple]:
     keys = jax.random.split(jax.random.PRNGKey(0), 4)
     rows = []
     for kind, steps in (("diffusion", 8), ("flow", 10)):
-        policy = init_policy(keys[0], args.obs_dim, kind=kind, num_sample_steps=steps,
-                             matmul_dtype=matmul_dtype)
+        policy = init_policy(keys[0], args.obs_dim, kind=kind, num_sample_steps=steps, matmul_dtype=matmul_dtype)
         obs = jax.random.normal(keys[1], (args.batch, policy.obs_dim))
         z = jax.random.normal(keys[2], (args.batch, policy.horizon, policy.action_dim))
-        delta = 0.03 * jax.random.normal(keys[3], (args.batch, policy.num_action_tokens,
-                                                   policy.width))
-        plain = jax.jit(lambda p, o, zz: policy.sample_normalized(p, o, zz, inject=False))
-        api = jax.jit(lambda p, o, zz: policy.sample(p, o, zz))
-        injected = jax.jit(lambda p, o, zz, d: policy.sample(p, o, zz, d))
+        delta = 0.03 * jax.random.normal(keys[3], (args.batch, policy.num_action_tokens, policy.width))
+        plain = jax.jit(lambda p, o, zz, policy=policy: policy.sample_normalized(p, o, zz, inject=False))
+        api = jax.jit(lambda p, o, zz, policy=policy: policy.sample(p, o, zz))
+        injected = jax.jit(lambda p, o, zz, d, policy=policy: policy.sample(p, o, zz, d))
         t_plain = time_fn(plain, (policy.params, obs, z), args.repeats)
         t_api = time_fn(api, (policy.params, obs, z), args.repeats)
         t_inj = time_fn(injected, (policy.params, obs, z, delta), args.repeats)
@@ -75,11 +73,15 @@ def main(argv=None):
     parser.add_argument("--batch", type=int, default=256, help="chunks per call (>= 1)")
     parser.add_argument("--repeats", type=int, default=20, help="timed calls per row (>= 1)")
     parser.add_argument("--obs-dim", type=int, default=23, help="observation size (>= 1)")
-    parser.add_argument("--train-steps", type=int, default=0,
-                        help="also time pretraining: gradient steps per jitted call (0: skip)")
-    parser.add_argument("--matmul-dtype", default="float32",
-                        help=f"compute precision of the matmuls, one of {list(MATMUL_DTYPES)} or a "
-                        "comma list of them (each row timed per value) (default: %(default)s)")
+    parser.add_argument(
+        "--train-steps", type=int, default=0, help="also time pretraining: gradient steps per jitted call (0: skip)"
+    )
+    parser.add_argument(
+        "--matmul-dtype",
+        default="float32",
+        help=f"compute precision of the matmuls, one of {list(MATMUL_DTYPES)} or a "
+        "comma list of them (each row timed per value) (default: %(default)s)",
+    )
     args = parser.parse_args(argv)
     if args.batch < 1 or args.repeats < 1 or args.obs_dim < 1 or args.train_steps < 0:
         parser.error("--batch, --repeats and --obs-dim must be >= 1, --train-steps >= 0")
@@ -89,16 +91,19 @@ def main(argv=None):
         parser.error(f"--matmul-dtype: {err}")
 
     device = jax.devices()[0]
-    print(f"backend {jax.default_backend()} ({device.device_kind}), jax {jax.__version__}, "
-          f"batch {args.batch}")
+    print(f"backend {jax.default_backend()} ({device.device_kind}), jax {jax.__version__}, batch {args.batch}")
     rows = [row for dt in args.matmul_dtypes for row in time_samplers(args, dt)]
 
-    print(f"\n{'sampler':<16}{'matmul':>10}{'plain chunks/s':>16}{'delta=None':>14}{'injected':>14}"
-          f"{'ms/call inj':>13}{'overhead':>10}")
+    print(
+        f"\n{'sampler':<16}{'matmul':>10}{'plain chunks/s':>16}{'delta=None':>14}{'injected':>14}"
+        f"{'ms/call inj':>13}{'overhead':>10}"
+    )
     for name, dt, t_plain, t_api, t_inj in rows:
         b = args.batch
-        print(f"{name:<16}{dt:>10}{b / t_plain:>16,.0f}{b / t_api:>14,.0f}{b / t_inj:>14,.0f}"
-              f"{1e3 * t_inj:>13.2f}{100 * (t_inj - t_plain) / t_plain:>9.1f}%")
+        print(
+            f"{name:<16}{dt:>10}{b / t_plain:>16,.0f}{b / t_api:>14,.0f}{b / t_inj:>14,.0f}"
+            f"{1e3 * t_inj:>13.2f}{100 * (t_inj - t_plain) / t_plain:>9.1f}%"
+        )
     if args.train_steps:
         time_pretraining(args)
 
@@ -118,10 +123,8 @@ def time_pretraining(args):
             recipe = recipe_for("lift_mjx", batch_size=args.batch, steps=10 * args.train_steps)
             init_state, train_many = make_train_fns(policy, recipe, args.train_steps)
             state = init_state(jax.random.PRNGKey(3))
-            seconds = time_fn(lambda s: train_many(s, obs, chunks)[1], (state,),
-                              max(1, args.repeats // 4))
-            print(f"{kind:<16}{dt:>10}{args.train_steps / seconds:>10,.1f}"
-                  f"{1e3 * seconds / args.train_steps:>10.2f}")
+            seconds = time_fn(lambda s, step=train_many: step(s, obs, chunks)[1], (state,), max(1, args.repeats // 4))
+            print(f"{kind:<16}{dt:>10}{args.train_steps / seconds:>10,.1f}{1e3 * seconds / args.train_steps:>10.2f}")
 
 
 if __name__ == "__main__":

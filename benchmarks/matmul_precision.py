@@ -48,16 +48,18 @@ def deviations(policy, obs_sets: dict, batch: int) -> list[dict]:
     """One row per (observation set, injection): |bf16 - fp32| and the z-perturbed fp32 reference."""
     p32, p16 = policy.with_matmul_dtype("float32"), policy.with_matmul_dtype("bfloat16")
     z = jax.random.normal(jax.random.PRNGKey(1), (batch, policy.horizon, policy.action_dim))
-    delta = 0.03 * jnp.tanh(jax.random.normal(jax.random.PRNGKey(2), (batch, policy.num_action_tokens,
-                                                                     policy.width)))
+    delta = 0.03 * jnp.tanh(jax.random.normal(jax.random.PRNGKey(2), (batch, policy.num_action_tokens, policy.width)))
     z_ref = z + 1e-3 * jax.random.normal(jax.random.PRNGKey(4), z.shape)
     s32, s16 = jax.jit(p32.sample), jax.jit(p16.sample)
 
     def stats(a, b, prefix=""):
         dev = np.abs(a - b)
-        return {prefix + "max": float(dev.max()), prefix + "p99": float(np.quantile(dev, 0.99)),
-                prefix + "mean": float(dev.mean()),
-                prefix + "chunks_over_0_1": int((dev.reshape(batch, -1).max(1) > 0.1).sum())}
+        return {
+            prefix + "max": float(dev.max()),
+            prefix + "p99": float(np.quantile(dev, 0.99)),
+            prefix + "mean": float(dev.mean()),
+            prefix + "chunks_over_0_1": int((dev.reshape(batch, -1).max(1) > 0.1).sum()),
+        }
 
     rows = []
     for obs_name, obs in obs_sets.items():
@@ -80,10 +82,13 @@ def main(argv=None):
         parser.error("--batch must be >= 1")
     from dlsrl_jax import generator
 
-    print(f"backend {jax.default_backend()} ({jax.devices()[0].device_kind}), jax {jax.__version__}, "
-          f"batch {args.batch}")
-    print(f"{'policy':<22}{'obs':<12}{'inject':<8}{'max':>8}{'p99':>9}{'mean':>10}{'chunks>0.1':>12}"
-          f"   | fp32, z + 1e-3 noise: {'max':>7}{'mean':>10}{'chunks>0.1':>12}")
+    print(
+        f"backend {jax.default_backend()} ({jax.devices()[0].device_kind}), jax {jax.__version__}, batch {args.batch}"
+    )
+    print(
+        f"{'policy':<22}{'obs':<12}{'inject':<8}{'max':>8}{'p99':>9}{'mean':>10}{'chunks>0.1':>12}"
+        f"   | fp32, z + 1e-3 noise: {'max':>7}{'mean':>10}{'chunks>0.1':>12}"
+    )
     results = []
     for env_name in args.envs.split(","):
         reset_obs = reset_observations(env_name, args.batch)
@@ -92,10 +97,12 @@ def main(argv=None):
             for row in deviations(policy, observation_sets(reset_obs, policy, args.batch), args.batch):
                 row = dict(env=env_name, kind=kind, **row)
                 results.append(row)
-                print(f"{env_name + ' ' + kind:<22}{row['obs']:<12}{row['injection']:<8}{row['max']:>8.4f}"
-                      f"{row['p99']:>9.4f}{row['mean']:>10.5f}{row['chunks_over_0_1']:>12}   |"
-                      f"{'':>23}{row['ref_max']:>7.4f}{row['ref_mean']:>10.5f}{row['ref_chunks_over_0_1']:>12}",
-                      flush=True)
+                print(
+                    f"{env_name + ' ' + kind:<22}{row['obs']:<12}{row['injection']:<8}{row['max']:>8.4f}"
+                    f"{row['p99']:>9.4f}{row['mean']:>10.5f}{row['chunks_over_0_1']:>12}   |"
+                    f"{'':>23}{row['ref_max']:>7.4f}{row['ref_mean']:>10.5f}{row['ref_chunks_over_0_1']:>12}",
+                    flush=True,
+                )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)

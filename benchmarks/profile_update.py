@@ -62,15 +62,21 @@ def trace_table(trace_dir: str, calls: int, steps_per_call: int, top: int = 15) 
 
     path = next(pathlib.Path(trace_dir).rglob("*.trace.json.gz"))
     events = json.load(gzip.open(path))["traceEvents"]
-    devices = {e["pid"] for e in events if e.get("ph") == "M" and e.get("name") == "process_name"
-               and "/device:" in e["args"]["name"]}
+    devices = {
+        e["pid"]
+        for e in events
+        if e.get("ph") == "M" and e.get("name") == "process_name" and "/device:" in e["args"]["name"]
+    }
     ops = sorted((e for e in events if e.get("ph") == "X" and e.get("pid") in devices), key=lambda e: e["ts"])
     busy, span = sum(e["dur"] for e in ops), ops[-1]["ts"] + ops[-1]["dur"] - ops[0]["ts"]
-    lines = [f"device kernels: {len(ops)} ({len(ops) / calls:.0f} per call, {len(ops) / (calls * steps_per_call):.0f} "
-             f"per gradient step)",
-             f"device busy {busy / calls / 1e3:.1f} ms per call; span {span / calls / 1e3:.1f} ms; idle between kernels "
-             f"{100 * (span - busy) / span:.1f} %; mean kernel {busy / len(ops):.2f} us", "",
-             "ms/call  kernels/call  share  op"]
+    lines = [
+        f"device kernels: {len(ops)} ({len(ops) / calls:.0f} per call, {len(ops) / (calls * steps_per_call):.0f} "
+        f"per gradient step)",
+        f"device busy {busy / calls / 1e3:.1f} ms per call; span {span / calls / 1e3:.1f} ms; idle between kernels "
+        f"{100 * (span - busy) / span:.1f} %; mean kernel {busy / len(ops):.2f} us",
+        "",
+        "ms/call  kernels/call  share  op",
+    ]
     time_of, count = collections.Counter(), collections.Counter()
     for e in ops:
         name = re.sub(r"[._]\d+$", "", e["name"])
@@ -84,18 +90,20 @@ def trace_table(trace_dir: str, calls: int, steps_per_call: int, top: int = 15) 
 def setup(cfg, policy):
     """The DLSRL family's algorithm, one agent's fresh state with a filled replay, and its hparams."""
     import envs
-    from dlsrl_jax import agent as A
     from dlsrl_jax import loop as loop_lib
+    from dlsrl_jax.algos import hparams as hparams_lib
 
     env = envs.make(cfg.env)
     programs = loop_lib.build_programs(cfg, env, policy)
-    hp = A.stack_hparams([cfg.float_hparams()])
+    hp = hparams_lib.stack_hparams([cfg.float_hparams()])
     states = programs.init(loop_lib.agent_keys([0]), hp)
     state = loop_lib.slice_agent(states, 0)
     buf = state.buffer
     key = jax.random.PRNGKey(7)
-    data = {k: jax.random.normal(jax.random.fold_in(key, i), v.shape).clip(-1, 1)
-            for i, (k, v) in enumerate(buf.data.items())}
+    data = {
+        k: jax.random.normal(jax.random.fold_in(key, i), v.shape).clip(-1, 1)
+        for i, (k, v) in enumerate(buf.data.items())
+    }
     data["terminal"] = jnp.zeros_like(data["terminal"])
     data["discount_steps"] = jnp.full_like(data["discount_steps"], float(policy.horizon))
     state = state.replace(buffer=buf.replace(data=data, size=jnp.asarray(buf.capacity, jnp.int32)))
@@ -103,19 +111,23 @@ def setup(cfg, policy):
 
 
 def part_programs(cfg, policy, env, programs, hp, state):
-    from dlsrl_jax import agent as A
     from dlsrl_jax import replay as replay_lib
-    from dlsrl_jax.algos import dlsrl_family
+    from dlsrl_jax.algos import common, dlsrl_family
+    from dlsrl_jax.algos.dlsrl import injection as injection_lib
+    from dlsrl_jax.algos.dlsrl import latents as latents_lib
+    from dlsrl_jax.algos.dlsrl import losses as losses_lib
+    from dlsrl_jax.algos.dlsrl import spec as spec_lib
+    from dlsrl_jax.algos.dlsrl import update as update_lib
 
     algo = programs.algorithm
-    spec = A.spec_from_config(cfg, policy)
+    spec = spec_lib.spec_from_config(cfg, policy)
     gen = policy.params
     key = jax.random.PRNGKey(3)
     batch = replay_lib.sample_rows(state.buffer, key, cfg.batch_size)
     params, opt = state.params, state.opt
-    lat = A.actor_latents(spec, params.actor, hp, batch["obs"], key)
-    lat_hat, adapter_in = A.distillation_latents(spec, params, hp, batch["obs"], key)
-    a_hat = A.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat_hat, None)
+    lat = latents_lib.actor_latents(spec, params.actor, hp, batch["obs"], key)
+    lat_hat, adapter_in = losses_lib.distillation_latents(spec, params, hp, batch["obs"], key)
+    a_hat = injection_lib.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat_hat, None)
     target = jnp.zeros((cfg.batch_size,))
     inject = dlsrl_family.inject_mask_from(cfg, policy)
 
@@ -123,27 +135,33 @@ def part_programs(cfg, policy, env, programs, hp, state):
         return algo.update(state, hp, gen, key)[0].params
 
     def update(params, opt):
-        return A.update_step(spec, policy, inject, params, opt, hp, gen, batch, key, distill=False)[0]
+        return update_lib.update_step(spec, policy, inject, params, opt, hp, gen, batch, key, distill=False)[0]
 
     def distill(params, opt):
-        return A.distill_step(spec, policy, inject, params, opt, hp, gen, batch["obs"], key)[0]
+        return update_lib.distill_step(spec, policy, inject, params, opt, hp, gen, batch["obs"], key)[0]
 
     def decode(params):
-        return A.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat, inject)
+        return injection_lib.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat, inject)
 
     def critic(params, opt):
-        loss, g = jax.value_and_grad(lambda p: A.critic_loss(spec, p, batch, target))(params.q_act)
-        return A.adam_step(params.q_act, g, opt.q_act, hp.critic_lr)
+        loss, g = jax.value_and_grad(lambda p: losses_lib.critic_loss(spec, p, batch, target))(params.q_act)
+        return common.adam_step(params.q_act, g, opt.q_act, hp.critic_lr)
 
     def latent_critic(params, opt):
-        (loss, _), g = jax.value_and_grad(lambda p: A.distillation_loss_from(
-            spec, p, params.q_act, batch["obs"], lat_hat, adapter_in, a_hat), has_aux=True)(params.q_lat)
-        return A.adam_step(params.q_lat, g, opt.q_lat, hp.critic_lr)
+        (loss, _), g = jax.value_and_grad(
+            lambda p: losses_lib.distillation_loss_from(
+                spec, p, params.q_act, batch["obs"], lat_hat, adapter_in, a_hat
+            ),
+            has_aux=True,
+        )(params.q_lat)
+        return common.adam_step(params.q_lat, g, opt.q_lat, hp.critic_lr)
 
     def actor(params, opt):
-        (loss, _), g = jax.value_and_grad(lambda am: A.actor_loss(
-            spec, am, params.q_lat, params.log_alpha, hp, batch["obs"], key), has_aux=True)((params.actor, params.mapper))
-        return A.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr)
+        (loss, _), g = jax.value_and_grad(
+            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, batch["obs"], key),
+            has_aux=True,
+        )((params.actor, params.mapper))
+        return common.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr)
 
     from dlsrl_jax import loop as loop_lib
 
@@ -151,10 +169,16 @@ def part_programs(cfg, policy, env, programs, hp, state):
         actions, _ = algo.act(state, hp, gen, state.env_state.obs, tuple(jax.random.split(key)), jnp.asarray(False))
         return loop_lib.execute_chunk(env, state.env_state, actions, 1.0 - state.env_state.done, -1.0)[1]
 
-    return {"iteration": (jax.jit(iteration), (state,)), "update": (jax.jit(update), (params, opt)),
-            "distill": (jax.jit(distill), (params, opt)), "decode": (jax.jit(decode), (params,)),
-            "critic": (jax.jit(critic), (params, opt)), "latent_critic": (jax.jit(latent_critic), (params, opt)),
-            "actor": (jax.jit(actor), (params, opt)), "collection": (jax.jit(collection), (state,))}
+    return {
+        "iteration": (jax.jit(iteration), (state,)),
+        "update": (jax.jit(update), (params, opt)),
+        "distill": (jax.jit(distill), (params, opt)),
+        "decode": (jax.jit(decode), (params,)),
+        "critic": (jax.jit(critic), (params, opt)),
+        "latent_critic": (jax.jit(latent_critic), (params, opt)),
+        "actor": (jax.jit(actor), (params, opt)),
+        "collection": (jax.jit(collection), (state,)),
+    }
 
 
 def main() -> int:
@@ -169,29 +193,52 @@ def main() -> int:
     p.add_argument("--trace", default=None, help="write a jax.profiler trace of 3 iteration calls here")
     p.add_argument("--read-trace", default=None, help="print the device ops of a trace written by --trace, and stop")
     p.add_argument("--calls", type=int, default=3, help="--read-trace: calls in the trace")
-    p.add_argument("--steps-per-call", type=int, default=20, help="--read-trace: gradient steps per call "
-                   "(updates + distillation steps of one iteration)")
+    p.add_argument(
+        "--steps-per-call",
+        type=int,
+        default=20,
+        help="--read-trace: gradient steps per call (updates + distillation steps of one iteration)",
+    )
     args = p.parse_args()
     if args.read_trace:
         print(trace_table(args.read_trace, args.calls, args.steps_per_call))
         return 0
 
-    from dlsrl_jax import sweep
+    from dlsrl_jax import driver
 
-    cfg = config_lib.resolve(args.env, args.preset, algo=args.algo, buffer_size=args.buffer_size,
-                             matmul_dtype=args.matmul_dtype, checkpoints=False)
-    policy = sweep.load_base_policy(cfg)
+    cfg = config_lib.resolve(
+        args.env,
+        args.preset,
+        algo=args.algo,
+        buffer_size=args.buffer_size,
+        matmul_dtype=args.matmul_dtype,
+        checkpoints=False,
+    )
+    policy = driver.load_base_policy(cfg)
     env, programs, hp, state = setup(cfg, policy)
     parts = part_programs(cfg, policy, env, programs, hp, state)
     ms = {name: median_ms(fn, fargs, args.repeats) for name, (fn, fargs) in parts.items()}
     kernels = {name: kernel_counts(*parts[name]) for name in ("iteration", "update", "distill")}
     per_iteration = cfg.utd + cfg.distill_steps
-    out = dict(device=str(jax.devices()[0]), jax=jax.__version__, env=cfg.env, algo=cfg.algo, preset=cfg.preset,
-               batch_size=cfg.batch_size, hidden_width=cfg.hidden_width, hidden_layers=cfg.hidden_layers,
-               num_envs=cfg.num_envs, utd=cfg.utd, distill_steps=cfg.distill_steps, matmul_dtype=cfg.matmul_dtype,
-               sample_steps=policy.num_sample_steps, ms=ms, kernels=kernels,
-               iteration_ms_per_gradient_step=round(ms["iteration"] / per_iteration, 3),
-               env_steps_per_s_bound=round(cfg.num_envs * policy.horizon / (1e-3 * (ms["iteration"] + ms["collection"]))))
+    out = dict(
+        device=str(jax.devices()[0]),
+        jax=jax.__version__,
+        env=cfg.env,
+        algo=cfg.algo,
+        preset=cfg.preset,
+        batch_size=cfg.batch_size,
+        hidden_width=cfg.hidden_width,
+        hidden_layers=cfg.hidden_layers,
+        num_envs=cfg.num_envs,
+        utd=cfg.utd,
+        distill_steps=cfg.distill_steps,
+        matmul_dtype=cfg.matmul_dtype,
+        sample_steps=policy.num_sample_steps,
+        ms=ms,
+        kernels=kernels,
+        iteration_ms_per_gradient_step=round(ms["iteration"] / per_iteration, 3),
+        env_steps_per_s_bound=round(cfg.num_envs * policy.horizon / (1e-3 * (ms["iteration"] + ms["collection"]))),
+    )
     if args.trace:
         fn, fargs = parts["iteration"]
         with jax.profiler.trace(args.trace):

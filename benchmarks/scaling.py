@@ -25,7 +25,6 @@ import sys
 import time
 
 import jax
-import numpy as np
 
 sys.path.insert(0, ".")
 
@@ -41,15 +40,15 @@ def _parse_counts(text: str) -> list[int]:
 
 def time_layout(cfg, env, policy, placement, intervals: int) -> float:
     """Env steps/s of `intervals` timed training intervals (after one compiling interval)."""
-    from dlsrl_jax import agent as agent_lib
+    from dlsrl_jax import driver
     from dlsrl_jax import loop as loop_lib
-    from dlsrl_jax import sweep
+    from dlsrl_jax.algos import hparams as hparams_lib
 
-    agents = sweep.enumerate_agents(cfg, pathlib.Path("/tmp"))
-    hp = agent_lib.stack_hparams([a.hparams for a in agents])
+    agents = driver.enumerate_agents(cfg, pathlib.Path("/tmp"))
+    hp = hparams_lib.stack_hparams([a.hparams for a in agents])
     programs = loop_lib.build_programs(cfg, env, policy)
     states = programs.init(loop_lib.agent_keys([a.seed for a in agents]), hp)
-    states, hp, gen_params = sweep.place_arguments(placement, states, hp, policy.params)
+    states, hp, gen_params = driver.place_arguments(placement, states, hp, policy.params)
     states, _ = programs.train_interval(states, hp, gen_params)  # compile + warm-up
     jax.block_until_ready(states.env_steps)
     t0 = time.perf_counter()
@@ -68,12 +67,19 @@ def main() -> None:
     p.add_argument("--devices", default="1,2,4", help="comma list of device counts (default: %(default)s)")
     p.add_argument("--agents", type=int, default=16, help="agents of the sweep, >= 1 (default: %(default)s)")
     p.add_argument("--num-envs", type=int, default=None, help="envs per sweep agent (default: preset)")
-    p.add_argument("--large-envs", type=int, default=None,
-                   help="envs of the one large run (default: 16 x the sweep's envs per agent)")
+    p.add_argument(
+        "--large-envs",
+        type=int,
+        default=None,
+        help="envs of the one large run (default: 16 x the sweep's envs per agent)",
+    )
     p.add_argument("--eval-every", type=int, default=None, help="env steps per timed interval per agent")
     p.add_argument("--intervals", type=int, default=2, help="timed intervals, >= 1 (default: %(default)s)")
-    p.add_argument("--random-policy", action="store_true",
-                   help="an untrained paper-size generator instead of the shipped base policy")
+    p.add_argument(
+        "--random-policy",
+        action="store_true",
+        help="an untrained paper-size generator instead of the shipped base policy",
+    )
     p.add_argument("--json", default=None, help="also write the results here")
     args = p.parse_args()
     counts = _parse_counts(args.devices)
@@ -85,8 +91,9 @@ def main() -> None:
     import envs
     from dlsrl_jax import distributed, generator
 
-    base = config_lib.resolve(args.env, args.preset, num_envs=args.num_envs, eval_every=args.eval_every,
-                              checkpoints=False)
+    base = config_lib.resolve(
+        args.env, args.preset, num_envs=args.num_envs, eval_every=args.eval_every, checkpoints=False
+    )
     env = envs.make(args.env)
     if args.random_policy:
         policy = generator.init_policy(jax.random.PRNGKey(0), env.observation_size, kind=base.generator)
@@ -94,18 +101,22 @@ def main() -> None:
         policy = generator.load(args.env, base.generator)
     sweep_cfg = config_lib.validate(dataclasses.replace(base, seeds=args.agents))
     large_envs = args.large_envs or 16 * base.num_envs
-    large_cfg = config_lib.validate(dataclasses.replace(
-        base, num_envs=large_envs, eval_every=max(base.eval_every, large_envs * policy.horizon)))
+    large_cfg = config_lib.validate(
+        dataclasses.replace(base, num_envs=large_envs, eval_every=max(base.eval_every, large_envs * policy.horizon))
+    )
     rows = []
     for n in counts:
-        for label, cfg, layout, size in (("sweep", sweep_cfg, "agents", args.agents),
-                                         ("large run", large_cfg, "envs", 1)):
+        for label, cfg, layout, size in (
+            ("sweep", sweep_cfg, "agents", args.agents),
+            ("large run", large_cfg, "envs", 1),
+        ):
             plan = distributed.plan_placement(size, cfg.num_envs, devices=n, layout=layout) if n > 1 else None
             sps = time_layout(cfg, env, policy, plan, args.intervals)
-            rows.append(dict(layout=label, devices=n, agents=size, envs_per_agent=cfg.num_envs,
-                             env_steps_per_s=sps))
-            print(f"{label:9s} devices={n}  agents={size:3d}  envs/agent={cfg.num_envs:5d}  "
-                  f"{sps:12,.0f} env steps/s", flush=True)
+            rows.append(dict(layout=label, devices=n, agents=size, envs_per_agent=cfg.num_envs, env_steps_per_s=sps))
+            print(
+                f"{label:9s} devices={n}  agents={size:3d}  envs/agent={cfg.num_envs:5d}  {sps:12,.0f} env steps/s",
+                flush=True,
+            )
     for label in ("sweep", "large run"):
         one = next((r["env_steps_per_s"] for r in rows if r["layout"] == label and r["devices"] == 1), None)
         for r in rows:
@@ -113,10 +124,16 @@ def main() -> None:
                 r["speedup"] = r["env_steps_per_s"] / one
     print("\n| layout | devices | env steps/s | speed-up |\n| --- | --- | --- | --- |")
     for r in rows:
-        print(f"| {r['layout']} | {r['devices']} | {r['env_steps_per_s']:,.0f} | "
-              f"{r.get('speedup', float('nan')):.2f}x |")
-    meta = dict(backend=jax.default_backend(), device_kind=jax.devices()[0].device_kind,
-                jax=jax.__version__, env=args.env, preset=base.preset)
+        print(
+            f"| {r['layout']} | {r['devices']} | {r['env_steps_per_s']:,.0f} | {r.get('speedup', float('nan')):.2f}x |"
+        )
+    meta = dict(
+        backend=jax.default_backend(),
+        device_kind=jax.devices()[0].device_kind,
+        jax=jax.__version__,
+        env=args.env,
+        preset=base.preset,
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(dict(meta=meta, rows=rows), fh, indent=2)

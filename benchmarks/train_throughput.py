@@ -35,12 +35,12 @@ from configs import train as config_lib  # noqa: E402
 
 def measure(c, env, policy, n_agents: int, args, with_eval: bool) -> dict:
     """One row of config `c`: init, first (compiling) and timed intervals, and (with_eval) evaluation."""
-    from dlsrl_jax import agent as agent_lib
     from dlsrl_jax import episodes as episodes_lib
     from dlsrl_jax import loop as loop_lib
+    from dlsrl_jax.algos import hparams as hparams_lib
 
     programs = loop_lib.build_programs(c, env, policy)
-    hp = agent_lib.stack_hparams([c.float_hparams()] * n_agents)
+    hp = hparams_lib.stack_hparams([c.float_hparams()] * n_agents)
     keys = loop_lib.agent_keys(list(range(n_agents)))
     t = time.time()
     states = programs.init(keys, hp)
@@ -57,18 +57,30 @@ def measure(c, env, policy, n_agents: int, args, with_eval: bool) -> dict:
     jax.block_until_ready(m)
     dt = (time.time() - t) / args.intervals
     steps = programs.iterations_per_interval * programs.env_steps_per_iteration
-    row = dict(device=str(jax.devices()[0]), env=c.env, algo=c.algo, preset=c.preset,
-               matmul_dtype=c.matmul_dtype, agents=n_agents, num_envs=c.num_envs, utd=c.utd,
-               batch_size=c.batch_size, hidden_width=c.hidden_width,
-               sample_steps=policy.num_sample_steps,
-               iterations_per_interval=programs.iterations_per_interval,
-               init_s=round(t_init, 2), first_interval_s=round(t_first, 2), interval_s=round(dt, 3),
-               env_steps_per_s_per_agent=round(steps / dt, 1),
-               env_steps_per_s_total=round(n_agents * steps / dt, 1),
-               updates_per_s_per_agent=round(programs.iterations_per_interval * c.utd / dt, 2))
+    row = dict(
+        device=str(jax.devices()[0]),
+        env=c.env,
+        algo=c.algo,
+        preset=c.preset,
+        matmul_dtype=c.matmul_dtype,
+        agents=n_agents,
+        num_envs=c.num_envs,
+        utd=c.utd,
+        batch_size=c.batch_size,
+        hidden_width=c.hidden_width,
+        sample_steps=policy.num_sample_steps,
+        iterations_per_interval=programs.iterations_per_interval,
+        init_s=round(t_init, 2),
+        first_interval_s=round(t_first, 2),
+        interval_s=round(dt, 3),
+        env_steps_per_s_per_agent=round(steps / dt, 1),
+        env_steps_per_s_total=round(n_agents * steps / dt, 1),
+        updates_per_s_per_agent=round(programs.iterations_per_interval * c.utd / dt, 2),
+    )
     if with_eval:
-        episodes = loop_lib.commit_to_device(episodes_lib.evaluation_episodes(
-            c.eval_seed, c.eval_episodes, c.selection_episodes))
+        episodes = loop_lib.commit_to_device(
+            episodes_lib.evaluation_episodes(c.eval_seed, c.eval_episodes, c.selection_episodes)
+        )
         for field in ("eval_first_s", "eval_s"):
             t = time.time()
             jax.block_until_ready(programs.evaluate(states, hp, gen_params, episodes))
@@ -94,28 +106,40 @@ def main():
     p.add_argument("--sample-steps", type=int, default=0)
     p.add_argument("--random-policy", action="store_true")
     p.add_argument("--skip-eval", action="store_true")
-    p.add_argument("--matmul-dtype", default="float32",
-                   help=f"compute precision of the matmuls, one of {list(config_lib.MATMUL_DTYPES)} "
-                   "or a comma list of them (every row measured per value) (default: %(default)s)")
+    p.add_argument(
+        "--matmul-dtype",
+        default="float32",
+        help=f"compute precision of the matmuls, one of {list(config_lib.MATMUL_DTYPES)} "
+        "or a comma list of them (every row measured per value) (default: %(default)s)",
+    )
     p.add_argument("--json", default=None, help="also write the results here")
     args = p.parse_args()
     dtypes = [name.strip() for name in args.matmul_dtype.split(",")]
     if any(name not in config_lib.MATMUL_DTYPES for name in dtypes):
-        p.error(f"--matmul-dtype={args.matmul_dtype!r}: allowed: {list(config_lib.MATMUL_DTYPES)} "
-                "or a comma list of them")
+        p.error(
+            f"--matmul-dtype={args.matmul_dtype!r}: allowed: {list(config_lib.MATMUL_DTYPES)} or a comma list of them"
+        )
 
     import envs
     from dlsrl_jax import generator
 
-    cfg = config_lib.resolve(args.env, args.preset, algo=args.algo, generator=args.generator,
-                             num_envs=args.num_envs, utd=args.utd, batch_size=args.batch_size,
-                             hidden_width=args.hidden_width, eval_every=args.eval_every,
-                             eval_episodes=args.eval_episodes, initial_random_iterations=0,
-                             sample_steps=args.sample_steps)
+    cfg = config_lib.resolve(
+        args.env,
+        args.preset,
+        algo=args.algo,
+        generator=args.generator,
+        num_envs=args.num_envs,
+        utd=args.utd,
+        batch_size=args.batch_size,
+        hidden_width=args.hidden_width,
+        eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes,
+        initial_rollout_iterations=0,
+        sample_steps=args.sample_steps,
+    )
     env = envs.make(cfg.env)
     if args.random_policy:
-        policy = generator.init_policy(jax.random.PRNGKey(0), env.observation_size, env.action_size,
-                                       cfg.generator)
+        policy = generator.init_policy(jax.random.PRNGKey(0), env.observation_size, env.action_size, cfg.generator)
     else:
         policy = generator.load(cfg.env, cfg.generator)
     if cfg.sample_steps:

@@ -38,7 +38,7 @@ PRESETS: dict[str, dict] = {
         num_envs=50,
         utd="task",
         distill_steps=10,
-        initial_random_iterations="task",
+        initial_rollout_iterations="task",
         steps="task",
         buffer_size=1_000_000,
         eval_every=50_000,
@@ -58,7 +58,7 @@ PRESETS: dict[str, dict] = {
         num_envs=4,
         utd=2,
         distill_steps=2,
-        initial_random_iterations=240,  # 3,840 env steps of z ~ N(0, I)
+        initial_rollout_iterations=240,  # 3,840 env steps of z ~ N(0, I)
         steps=80_000,
         buffer_size=100_000,
         eval_every=20_000,
@@ -76,10 +76,24 @@ PRESETS: dict[str, dict] = {
 # `cpu_plain` scale (configs/experiments.py) runs on these, so the committed runs made with them
 # still resume and report; docs/training.md has the evidence each departure was chosen on.
 CPU_PLAIN: dict[str, object] = dict(
-    adapter="plain", episode_end="success", obs_normalization="none", discount_mode="step", distill_schedule="per_update",
-    distill_pairing="min", log_std_min=-5.0, initial_noise_clip=0.0, noise_magnitude=2.5,
-    tau=0.05, critic_lr=1e-3, latent_regulariser="prior_kl", target_kl=1.2, lambda_inj=0.005,
-    mapper_bound="tanh", init_alpha=1.0, alpha_lr=1e-2, actor_delay_updates=1000,
+    adapter="plain",
+    episode_end="success",
+    obs_normalization="none",
+    discount_mode="step",
+    distill_schedule="per_update",
+    distill_pairing="min",
+    log_std_min=-5.0,
+    initial_noise_clip=0.0,
+    noise_magnitude=2.5,
+    tau=0.05,
+    critic_lr=1e-3,
+    latent_regulariser="prior_kl",
+    target_kl=1.2,
+    lambda_inj=0.005,
+    mapper_bound="tanh",
+    init_alpha=1.0,
+    alpha_lr=1e-2,
+    actor_delay_updates=1000,
 )
 
 
@@ -96,25 +110,51 @@ CPU_PLAIN: dict[str, object] = dict(
 # JSRL's curriculum reads training episodes that end at their first success, and DPPO's rounds
 # were built on them: both keep the episodes and the step discount they were made with (the
 # DSRL-NA settings of the authors' code are the DLSRL family's).
-_BASELINE_EPISODES = dict(episode_end="success", discount_mode="step", obs_normalization="none",
-                          log_std_min=-5.0)
+_BASELINE_EPISODES = dict(episode_end="success", discount_mode="step", obs_normalization="none", log_std_min=-5.0)
 ALGO_PRESETS: dict[str, dict[str, dict]] = {
     "jsrl": {
         "gpu": dict(target_entropy=-28.0, eval_mode="mean", **_BASELINE_EPISODES),
-        "cpu": dict(target_entropy=-28.0, eval_mode="mean", actor_delay_updates=0, jsrl_stages=5,
-                    jsrl_window=10, **_BASELINE_EPISODES),
+        "cpu": dict(
+            target_entropy=-28.0,
+            eval_mode="mean",
+            actor_delay_updates=0,
+            jsrl_stages=5,
+            jsrl_window=10,
+            **_BASELINE_EPISODES,
+        ),
     },
     "dppo": {
         # minibatch 7,500 in 5 chunks of 1,500 (dppo_microbatch: the same mean gradient; one pass
         # would ask for about 39 GB)
-        "gpu": dict(num_envs=50, batch_size=7500, dppo_microbatch=1500, actor_lr=1e-5, critic_lr=1e-3,
-                    eval_mode="mean", initial_random_iterations=0, actor_delay_updates=2 * 10 * 2,
-                    hidden_width=256, hidden_layers=3, **_BASELINE_EPISODES),
+        "gpu": dict(
+            num_envs=50,
+            batch_size=7500,
+            dppo_microbatch=1500,
+            actor_lr=1e-5,
+            critic_lr=1e-3,
+            eval_mode="mean",
+            initial_rollout_iterations=0,
+            actor_delay_updates=2 * 10 * 2,
+            hidden_width=256,
+            hidden_layers=3,
+            **_BASELINE_EPISODES,
+        ),
         # 8 envs x 50 chunk steps = 400 transitions (1,600 env steps) per round, 4 minibatches
         # x 5 epochs; critic-only for the first 2 rounds, as DPPO's n_critic_warmup_itr.
-        "cpu": dict(num_envs=8, dppo_rollout_steps=50, batch_size=100, dppo_epochs=5, actor_lr=3e-5,
-                    critic_lr=1e-3, eval_mode="mean", initial_random_iterations=0,
-                    actor_delay_updates=2 * 5 * 4, hidden_width=256, hidden_layers=3, **_BASELINE_EPISODES),
+        "cpu": dict(
+            num_envs=8,
+            dppo_rollout_steps=50,
+            batch_size=100,
+            dppo_epochs=5,
+            actor_lr=3e-5,
+            critic_lr=1e-3,
+            eval_mode="mean",
+            initial_rollout_iterations=0,
+            actor_delay_updates=2 * 5 * 4,
+            hidden_width=256,
+            hidden_layers=3,
+            **_BASELINE_EPISODES,
+        ),
     },
 }
 

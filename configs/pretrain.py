@@ -67,8 +67,15 @@ RECIPES: dict[str, PretrainRecipe] = {
     # probes come every 250 steps. Flow crosses its band between 300 (18 %) and 400 (77.5-88.5 %)
     # steps: the shipped lift_mjx_flow is the 350-step policy of this schedule (--probe-every=350
     # --steps-per-call=50; 45.0 % over 200 episodes).
-    "lift_mjx": PretrainRecipe(episodes=50, steps=5_000, batch_size=128, num_train_steps=20,
-                               probe_first=0, probe_every=250, target_success=(0.40, 0.70)),
+    "lift_mjx": PretrainRecipe(
+        episodes=50,
+        steps=5_000,
+        batch_size=128,
+        num_train_steps=20,
+        probe_first=0,
+        probe_every=250,
+        target_success=(0.40, 0.70),
+    ),
     # Can: the GPU recipe of the shipped can_mjx_diffusion and can_mjx_flow (one NVIDIA H200,
     # four pretraining processes sharing it, MODE=pretrain of benchmarks/gpu/call_experiment.sh): 200 MH demos
     # (seed 0; 194 successful and kept), batch 256, up to 20k steps, warm-up 500, probes of 200
@@ -82,23 +89,31 @@ RECIPES: dict[str, PretrainRecipe] = {
     # at 1k steps, 20.0 %; can_mjx_flow (2-core CPU, 2026-12-15, --probe-every=200
     # --probe-first=0 --steps-per-call=50) probed 0, 2, 10.5, 34 % at 200-800 steps and was
     # kept at 800, 35.0 % (docs/generator.md).
-    "can_mjx": PretrainRecipe(episodes=200, quality="mh", successful_only=True, steps=20_000,
-                              batch_size=256, warmup_steps=500, num_train_steps=20,
-                              probe_first=250, probe_every=2_000, eval_episodes=200,
-                              target_success=(0.15, 0.40)),
+    "can_mjx": PretrainRecipe(
+        episodes=200,
+        quality="mh",
+        successful_only=True,
+        steps=20_000,
+        batch_size=256,
+        warmup_steps=500,
+        num_train_steps=20,
+        probe_first=250,
+        probe_every=2_000,
+        eval_episodes=200,
+        target_success=(0.15, 0.40),
+    ),
     # Square: this recipe unchanged gave the shipped square_mjx policies on the rebuilt envs
     # (one H100, 2026-12-15, two processes sharing it, --max-train-seconds=470): 300 MH demos
     # with failures kept, no NaN episode, T = 100. Flow entered the band at the 6k-step probe
     # (23 %), 23.5 % on eval_seed (mean length 351.4 / 400); diffusion was stopped by the time
     # limit at 16k steps (probe 7 %), 5.5 % on eval_seed (388.4 / 400), below the band.
-    "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100,
-                                 target_success=(0.10, 0.35)),
+    "square_mjx": PretrainRecipe(episodes=300, steps=30_000, num_train_steps=100, target_success=(0.10, 0.35)),
 }
 
 # A smoke-test budget for CPU: end to end in a few minutes, policies useless.
-SMOKE_OVERRIDES: dict[str, Any] = dict(episodes=8, steps=200, batch_size=64, warmup_steps=20,
-                                       eval_episodes=8, probe_every=100,
-                                       probe_first=0)
+SMOKE_OVERRIDES: dict[str, Any] = dict(
+    episodes=8, steps=200, batch_size=64, warmup_steps=20, eval_episodes=8, probe_every=100, probe_first=0
+)
 
 
 def recipe_for(env_name: str, **overrides) -> PretrainRecipe:

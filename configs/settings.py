@@ -52,15 +52,30 @@ class Setting:
     legacy: Any = NO_LEGACY
     cli: dict | None = None
     from_flag: Callable[[Any], Any] | None = None
+    aliases: tuple[str, ...] = ()
 
 
-def setting(default: Any, *, help: str, range: tuple[float, float] | None = None,
-            choices: tuple | None = None, check: Callable[[str, Any], None] | None = None,
-            sweepable: bool = False, group: str = "run", flag: str | None = "", switch: Any = None,
-            cli_choices: bool = False, flag_default: Any = None, default_text: str | None = None,
-            allowed: str | Callable[[], str] | None = None, choice_error: str | None = None,
-            legacy: Any = NO_LEGACY, cli: dict | None = None,
-            from_flag: Callable[[Any], Any] | None = None) -> Any:
+def setting(
+    default: Any,
+    *,
+    help: str,
+    range: tuple[float, float] | None = None,
+    choices: tuple | None = None,
+    check: Callable[[str, Any], None] | None = None,
+    sweepable: bool = False,
+    group: str = "run",
+    flag: str | None = "",
+    switch: Any = None,
+    cli_choices: bool = False,
+    flag_default: Any = None,
+    default_text: str | None = None,
+    allowed: str | Callable[[], str] | None = None,
+    choice_error: str | None = None,
+    legacy: Any = NO_LEGACY,
+    cli: dict | None = None,
+    from_flag: Callable[[Any], Any] | None = None,
+    aliases: tuple[str, ...] = (),
+) -> Any:
     """A dataclass field with its default and everything the CLI and validation need.
 
     range: closed [lo, hi] of a number; choices: the allowed values; check(name, value):
@@ -75,14 +90,29 @@ def setting(default: Any, *, help: str, range: tuple[float, float] | None = None
     choice_error: the error for a value outside `choices` ({name}, {value!r}, {allowed}).
     legacy: the value a saved config without this field ran with (configs/train.py
     LEGACY_VALUES). cli / from_flag: argparse keywords of an unusual flag and how its parsed
-    value becomes the field's.
+    value becomes the field's. aliases: earlier names of the flag, still accepted.
     """
     if range is not None and choices is not None:
         raise ValueError(f"setting(default={default!r}): give a range or choices, not both")
-    meta = Setting(help=help, range=range, choices=choices, check=check, sweepable=sweepable, group=group,
-                   flag=flag, switch=switch, cli_choices=cli_choices, flag_default=flag_default,
-                   default_text=default_text, allowed=allowed, choice_error=choice_error, legacy=legacy,
-                   cli=cli, from_flag=from_flag)
+    meta = Setting(
+        help=help,
+        range=range,
+        choices=choices,
+        check=check,
+        sweepable=sweepable,
+        group=group,
+        flag=flag,
+        switch=switch,
+        cli_choices=cli_choices,
+        flag_default=flag_default,
+        default_text=default_text,
+        allowed=allowed,
+        choice_error=choice_error,
+        legacy=legacy,
+        cli=cli,
+        from_flag=from_flag,
+        aliases=aliases,
+    )
     return dataclasses.field(default=default, metadata={_KEY: meta})
 
 

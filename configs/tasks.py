@@ -1,6 +1,6 @@
 """Per-task defaults of online adaptation (DLSRL's robomimic configs, xianchaoxiu/DLSRL).
 
-Units: `initial_random_iterations` counts *vectorised chunk steps* (one chunk of
+Units: `initial_rollout_iterations` counts *vectorised chunk steps* (one chunk of
 H actions in every training env), the unit DSRL's and DLSRL's configs use (1,501
 in DLSRL's Lift, Can and Square configs; DSRL's Square used 2,001). `utd` is
 gradient steps per vectorised chunk step: DLSRL's 10 with 50 envs (DSRL's own
@@ -25,7 +25,7 @@ class TaskDefaults:
     max_episode_steps: int
     discount: float
     utd: int
-    initial_random_iterations: int
+    initial_rollout_iterations: int
     steps: int  # total env (control) steps of a default GPU run
     adapter: dict = dataclasses.field(default_factory=dict)  # published-adapter fields (TrainConfig names)
 
@@ -33,16 +33,50 @@ class TaskDefaults:
 # The training envs of DLSRL's runs, the unit its warm-up and ramp counts assume.
 PUBLISHED_NUM_ENVS = 50
 _BUDGET = (1501 + 400_000 // PUBLISHED_NUM_ENVS) * PUBLISHED_NUM_ENVS * 4
-_LIFT_ADAPTER = dict(critic_effect_scale=20.0, adapter_l2=5e-2, adapter_gate_l1=1e-1, control_code_l2=5e-2,
-                     gate_code_l2=5e-1, adapter_gradient_scale=0.5, adapter_warmup=10_000, adapter_ramp=75_000)
-_CAN_ADAPTER = dict(critic_effect_scale=100.0, adapter_l2=1e-2, adapter_gate_l1=2e-2, control_code_l2=1e-2,
-                    gate_code_l2=5e-2, adapter_gradient_scale=1.0, adapter_warmup=5_000, adapter_ramp=25_000)
+_LIFT_ADAPTER = dict(
+    critic_effect_scale=20.0,
+    adapter_l2=5e-2,
+    adapter_gate_l1=1e-1,
+    control_code_l2=5e-2,
+    gate_code_l2=5e-1,
+    adapter_gradient_scale=0.5,
+    adapter_warmup=10_000,
+    adapter_ramp=75_000,
+)
+_CAN_ADAPTER = dict(
+    critic_effect_scale=100.0,
+    adapter_l2=1e-2,
+    adapter_gate_l1=2e-2,
+    control_code_l2=1e-2,
+    gate_code_l2=5e-2,
+    adapter_gradient_scale=1.0,
+    adapter_warmup=5_000,
+    adapter_ramp=25_000,
+)
 
 TASKS: dict[str, TaskDefaults] = {
-    "lift_mjx": TaskDefaults(max_episode_steps=300, discount=0.99, utd=10,
-                             initial_random_iterations=1501, steps=_BUDGET, adapter=_LIFT_ADAPTER),
-    "can_mjx": TaskDefaults(max_episode_steps=300, discount=0.99, utd=10,
-                            initial_random_iterations=1501, steps=_BUDGET, adapter=_CAN_ADAPTER),
-    "square_mjx": TaskDefaults(max_episode_steps=400, discount=0.99, utd=10,
-                               initial_random_iterations=1501, steps=_BUDGET, adapter=_LIFT_ADAPTER),
+    "lift_mjx": TaskDefaults(
+        max_episode_steps=300,
+        discount=0.99,
+        utd=10,
+        initial_rollout_iterations=1501,
+        steps=_BUDGET,
+        adapter=_LIFT_ADAPTER,
+    ),
+    "can_mjx": TaskDefaults(
+        max_episode_steps=300,
+        discount=0.99,
+        utd=10,
+        initial_rollout_iterations=1501,
+        steps=_BUDGET,
+        adapter=_CAN_ADAPTER,
+    ),
+    "square_mjx": TaskDefaults(
+        max_episode_steps=400,
+        discount=0.99,
+        utd=10,
+        initial_rollout_iterations=1501,
+        steps=_BUDGET,
+        adapter=_LIFT_ADAPTER,
+    ),
 }

@@ -12,7 +12,7 @@ else the task (configs/tasks.py), else the default below (DSRL's / DLSRL's / the
 baseline paper's published value where one exists).
 
 The sweepable floats (FLOAT_HPARAMS) are not baked into the compiled program: they
-travel as a pytree argument (dlsrl_jax.agent.Hparams), so a sweep vmaps over them
+travel as a pytree argument (dlsrl_jax.algos.hparams.Hparams), so a sweep vmaps over them
 (`--sweep lambda_inj=0,0.03,0.06,0.09`). Everything else is static (compiled in), e.g.
 `matmul_dtype`, the compute precision of the generator's and the agents' matmuls
 (dlsrl_jax/precision.py, docs/generator.md "Matmul precision").
@@ -58,15 +58,16 @@ def _check_sweep(name: str, grid) -> None:
     """Every value of a --sweep grid within its hyperparameter's range."""
     for hp, vals in grid:
         if hp not in FLOAT_HPARAMS:
-            raise ValueError(f"--sweep {hp!r} is not a sweepable float hyperparameter; sweepable: "
-                             f"{sorted(FLOAT_HPARAMS)}")
+            raise ValueError(
+                f"--sweep {hp!r} is not a sweepable float hyperparameter; sweepable: {sorted(FLOAT_HPARAMS)}"
+            )
         (lo, hi), _ = FLOAT_HPARAMS[hp]
         for v in vals:
             settings_lib.check_range(f"--sweep {hp}", v, lo, hi)
 
 
 def _float(default: float, lo: float, hi: float, help: str, **kw) -> Any:
-    """A sweepable float hyperparameter: not compiled in, it travels as dlsrl_jax.agent.Hparams."""
+    """A sweepable float hyperparameter: not compiled in, it travels as dlsrl_jax.algos.hparams.Hparams."""
     return setting(default, range=(lo, hi), help=help, sweepable=True, **kw)
 
 
@@ -81,243 +82,486 @@ class TrainConfig:
     """
 
     # ---- the run ----
-    env: str = setting("lift_mjx", help="task", choices=tuple(sorted(tasks_lib.TASKS)),
-                       choice_error="unknown env {value!r}; known envs: {allowed}", flag_default="lift_mjx")
+    env: str = setting(
+        "lift_mjx",
+        help="task",
+        choices=tuple(sorted(tasks_lib.TASKS)),
+        choice_error="unknown env {value!r}; known envs: {allowed}",
+        flag_default="lift_mjx",
+    )
     algo: str = setting(
-        "dlsrl", choices=ALGOS, choice_error="unknown algo {value!r}; known algos: {allowed}",
+        "dlsrl",
+        choices=ALGOS,
+        choice_error="unknown algo {value!r}; known algos: {allowed}",
         help="the algorithm: dlsrl (z and u), dsrl (DSRL-NA, z only), dlsrl_rep (u only, z ~ N(0,I)), dsrl_sac "
         "(SAC on z), base (evaluate the frozen policy), jsrl (the frozen policy guides the first h steps, SAC "
-        "in the action space the rest), dppo (PPO on a copy of the diffusion policy's denoiser)")
-    generator: str = setting("diffusion", choices=GENERATORS, help="base policy kind",
-                             choice_error="unknown generator {value!r}; allowed: {allowed}")
+        "in the action space the rest), dppo (PPO on a copy of the diffusion policy's denoiser)",
+    )
+    generator: str = setting(
+        "diffusion",
+        choices=GENERATORS,
+        help="base policy kind",
+        choice_error="unknown generator {value!r}; allowed: {allowed}",
+    )
     preset: str = setting(
-        "cpu", choices=presets_lib.PRESET_NAMES, flag_default="auto", allowed="",
+        "cpu",
+        choices=presets_lib.PRESET_NAMES,
+        flag_default="auto",
+        allowed="",
         choice_error="unknown preset {value!r}; allowed: {allowed} or auto",
-        help="scale preset: cpu, gpu or auto (gpu on an accelerator, else cpu)")
+        help="scale preset: cpu, gpu or auto (gpu on an accelerator, else cpu)",
+    )
     seed: int = setting(0, range=(0, 2**31 - 1), help="first seed")
-    seeds: int = setting(1, range=(1, 4096), help="number of seeds (consecutive from --seed), each a vmapped "
-                         "agent of the same program")
-    steps: int = setting(80_000, range=(1, 10**10), help="env (control) steps per agent, initial random "
-                         "rollouts included; rounded up to whole evaluation intervals")
+    seeds: int = setting(
+        1, range=(1, 4096), help="number of seeds (consecutive from --seed), each a vmapped agent of the same program"
+    )
+    steps: int = setting(
+        80_000,
+        range=(1, 10**10),
+        help="env (control) steps per agent, initial random "
+        "rollouts included; rounded up to whole evaluation intervals",
+    )
     num_envs: int = setting(16, range=(1, 1 << 16), help="training envs per agent")
     utd: int = setting(2, range=(0, 10_000), help="gradient updates per vectorised chunk step")
     batch_size: int = setting(64, range=(1, 1 << 16), help="minibatch size")
     buffer_size: int = setting(100_000, range=(1, 1 << 26), help="replay capacity in chunk transitions")
-    initial_random_iterations: int = setting(60, range=(0, 10**8), help="vectorised chunk steps with z ~ "
-                                             "N(0,I) and no injection before updates start")
+    initial_rollout_iterations: int = setting(
+        60,
+        range=(0, 10**8),
+        aliases=("--initial-random-iterations",),
+        help="the initial rollouts, in vectorised chunk steps: the base policy's own z ~ N(0,I), no "
+        "injection and no updates, filling the replay buffer before learning starts",
+    )
     hidden_width: int = setting(256, range=(1, 1 << 15), help="width of actor and critic MLPs")
     hidden_layers: int = setting(2, range=(1, 16), help="hidden layers of actor and critic MLPs")
     critic_ensemble: int = setting(2, range=(1, 16), help="heads of the Q_act and Q_lat ensembles")
-    actor_delay_updates: int = setting(0, range=(0, 10**9), help="critic-only updates (after the initial "
-                                       "random rollouts) before the actor, mapper and alpha start to move "
-                                       "(paper: 0)")
-    sample_steps: int = setting(0, range=(0, 1000), help="generator sampling steps K (DDIM / Euler); 0 keeps "
-                                "the base policy's own")
+    actor_delay_updates: int = setting(
+        0,
+        range=(0, 10**9),
+        help="critic-only updates (after the initial "
+        "random rollouts) before the actor, mapper and alpha start to move "
+        "(paper: 0)",
+    )
+    sample_steps: int = setting(
+        0, range=(0, 1000), help="generator sampling steps K (DDIM / Euler); 0 keeps the base policy's own"
+    )
     policy_path: str | None = setting(
-        None, check=_check_path, default_text="default: the shipped dlsrl_jax/policies/<env>_<generator>",
-        help="load the base policy from this checkpoint directory instead of the shipped one")
+        None,
+        check=_check_path,
+        default_text="default: the shipped dlsrl_jax/policies/<env>_<generator>",
+        help="load the base policy from this checkpoint directory instead of the shipped one",
+    )
     latent_regulariser: str = setting(
-        "entropy", choices=LATENT_REGULARISERS, cli_choices=True,
+        "entropy",
+        choices=LATENT_REGULARISERS,
+        cli_choices=True,
         choice_error="unknown latent regulariser {value!r}; allowed: {allowed}",
         help="what alpha weighs on the noise branch: 'entropy' (the paper's -alpha log pi, towards "
         "--target-entropy) or 'prior_kl' (alpha KL(pi^z || N(0, I)), towards --target-kl: keeps z where the "
-        "base policy's noise lies)")
+        "base policy's noise lies)",
+    )
     td_regulariser: str = setting(
-        "soft", choices=TD_REGULARISERS, cli_choices=True,
+        "soft",
+        choices=TD_REGULARISERS,
+        cli_choices=True,
         choice_error="unknown TD regulariser {value!r}; allowed: {allowed}",
         help="'soft': the TD target subtracts alpha times that term at the next observation (SAC's soft "
-        "value, DSRL); 'none': it regularises the actor only and the critic learns the task's return")
+        "value, DSRL); 'none': it regularises the actor only and the critic learns the task's return",
+    )
     # Static (compiled in): dlsrl_jax/precision.py, docs/generator.md "Matmul precision".
     matmul_dtype: str = setting(
-        "float32", choices=MATMUL_DTYPES, cli_choices=True,
+        "float32",
+        choices=MATMUL_DTYPES,
+        cli_choices=True,
         choice_error="unknown matmul dtype {value!r}; allowed: {allowed}",
         help="compute precision of the matmuls of the generator's Transformer and the agents' MLPs: "
         "'float32', or 'bfloat16' (bf16 operands, float32 results; params, layer norms, softmax and outputs "
-        "stay float32; DPPO's value MLP stays float32)")
+        "stay float32; DPPO's value MLP stays float32)",
+    )
     # ---- the sweepable float hyperparameters (FLOAT_HPARAMS, in this order); paper / DSRL values ----
-    lambda_inj: float = _float(0.03, 0.0, 1.0, "injection scale: the published adapter's injection_scale "
-                               "(delta = s(t) * gate * tanh(feature_scale f), s(t) = lambda_inj * schedule; "
-                               "DLSRL's configs: 0.03), or the plain adapter's delta = lambda_inj * f (Eq. 8; "
-                               "the paper's best 0.06)")
+    lambda_inj: float = _float(
+        0.03,
+        0.0,
+        1.0,
+        "injection scale: the published adapter's injection_scale "
+        "(delta = s(t) * gate * tanh(feature_scale f), s(t) = lambda_inj * schedule; "
+        "DLSRL's configs: 0.03), or the plain adapter's delta = lambda_inj * f (Eq. 8; "
+        "the paper's best 0.06)",
+    )
     actor_lr: float = _float(3e-4, 1e-7, 1.0, "Adam learning rate of actor + mapper")
     critic_lr: float = _float(3e-4, 1e-7, 1.0, "Adam learning rate of Q_act and Q_lat")
-    alpha_lr: float = _float(3e-4, 0.0, 1.0, "Adam learning rate of log alpha (0 keeps alpha fixed at "
-                             "init_alpha)")
+    alpha_lr: float = _float(3e-4, 0.0, 1.0, "Adam learning rate of log alpha (0 keeps alpha fixed at init_alpha)")
     tau: float = _float(0.005, 0.0, 1.0, "Polyak rate of the target critics")
-    discount: float = _float(0.99, 0.0, 1.0, "discount gamma: once per chunk (--discount-mode=chunk, DSRL) "
-                             "or gamma^k for a chunk of k executed steps (step)")
+    discount: float = _float(
+        0.99,
+        0.0,
+        1.0,
+        "discount gamma: once per chunk (--discount-mode=chunk, DSRL) "
+        "or gamma^k for a chunk of k executed steps (step)",
+    )
     init_alpha: float = _float(1.0, 1e-8, 1e3, "initial entropy coefficient alpha")
     target_entropy: float = _float(0.0, -1e4, 1e4, "target entropy of the learned noise branch (DSRL: 0)")
-    noise_magnitude: float = _float(1.0, 1e-3, 10.0, "bound of the actor's noise latent: z in [-m, m]^(H x "
-                                    "d_a) (DSRL-NA acts in the tiled [-1, 1] action box)")
-    reward_shift: float = _float(-1.0, -10.0, 10.0, "added to the env reward per executed step (DSRL: "
-                                 "sparse - 1)")
-    target_kl: float = _float(5.0, 0.0, 1e4, "target KL(pi^z || N(0, I)) in nats, with "
-                              "latent_regulariser=prior_kl")
-    distill_actor_fraction: float = _float(0.0, 0.0, 1.0, "share of each distillation batch whose z^ comes "
-                                           "from the actor instead of N(0, I) (paper: 0)")
-    inj_ramp_updates: float = _float(0.0, 0.0, 1e8, "updates over which the injection scale rises linearly "
-                                     "from 0 to lambda_inj, counted from the actor's first update (0: no "
-                                     "ramp, Eq. 8 as written; DLSRL's public Can runs ramp)")
+    noise_magnitude: float = _float(
+        1.0,
+        1e-3,
+        10.0,
+        "bound of the actor's noise latent: z in [-m, m]^(H x d_a) (DSRL-NA acts in the tiled [-1, 1] action box)",
+    )
+    reward_shift: float = _float(-1.0, -10.0, 10.0, "added to the env reward per executed step (DSRL: sparse - 1)")
+    target_kl: float = _float(5.0, 0.0, 1e4, "target KL(pi^z || N(0, I)) in nats, with latent_regulariser=prior_kl")
+    distill_actor_fraction: float = _float(
+        0.0, 0.0, 1.0, "share of each distillation batch whose z^ comes from the actor instead of N(0, I) (paper: 0)"
+    )
+    inj_ramp_updates: float = _float(
+        0.0,
+        0.0,
+        1e8,
+        "updates over which the injection scale rises linearly "
+        "from 0 to lambda_inj, counted from the actor's first update (0: no "
+        "ramp, Eq. 8 as written; DLSRL's public Can runs ramp)",
+    )
     # ---- the adapter: u -> f = A_omega(u) -> delta ----
-    u_dim: int = setting(16, range=(1, 4096), group="adapter", help="dimension d_u of the representation "
-                         "latent")
-    mapper_width: int = setting(128, range=(1, 1 << 15), group="adapter", help="hidden width of the adapter "
-                                "feature mapper A_omega")
+    u_dim: int = setting(16, range=(1, 4096), group="adapter", help="dimension d_u of the representation latent")
+    mapper_width: int = setting(
+        128, range=(1, 1 << 15), group="adapter", help="hidden width of the adapter feature mapper A_omega"
+    )
     mapper_bound: str = setting(
-        "none", choices=MAPPER_BOUNDS, cli_choices=True, group="adapter",
+        "none",
+        choices=MAPPER_BOUNDS,
+        cli_choices=True,
+        group="adapter",
         choice_error="unknown mapper bound {value!r}; allowed: {allowed}",
         help="'none': f = A_omega(u) as in the paper; 'tanh': f = tanh(A_omega(u)) in [-1, 1], so |delta| <= "
-        "lambda_inj")
-    mapper_shared_tokens: bool = setting(
-        True, group="adapter", flag="--per-token-features", switch=False,
+        "lambda_inj",
+    )
+    per_token_features: bool = setting(
+        False,
+        group="adapter",
+        switch=True,
         help="one adapter feature row per action token, f of shape N_a x d_h as the paper writes it; without "
-        "the flag one row of d_h is shared by the N_a tokens (DLSRL's public config)")
-    inject_blocks: str = setting("all", check=lambda name, v: parse_inject_blocks(v), group="adapter",
-                                 help="Transformer blocks after which delta is added: 'all' or indices like "
-                                 "'0,2'")
+        "the flag one row of d_h is shared by the N_a tokens (DLSRL's public config)",
+    )
+    inject_blocks: str = setting(
+        "all",
+        check=lambda name, v: parse_inject_blocks(v),
+        group="adapter",
+        help="Transformer blocks after which delta is added: 'all' or indices like '0,2'",
+    )
     # ---- evaluation (reporting and selection episodes of eval_seed, dlsrl_jax/episodes.py) ----
-    eval_every: int = setting(10_000, range=(1, 10**10), group="evaluation", help="env steps between "
-                              "evaluations (rounded up to whole iterations)")
-    eval_episodes: int = setting(100, range=(1, 100_000), group="evaluation", help="reporting episodes per "
-                                 "evaluation (the reported success_rate; the paper: 100)")
-    selection_episodes: int = setting(100, range=(0, 100_000), group="evaluation", help="selection episodes "
-                                      "per evaluation, which alone choose checkpoints/best and tuning (0: no "
-                                      "best checkpoint)")
-    eval_seed: int = setting(0, range=(0, 2**31 - 1), group="evaluation", help="seed of the evaluation "
-                             "episodes, apart from --seed; the same for every algorithm and training seed, "
-                             "so methods meet the same initial states")
+    eval_every: int = setting(
+        10_000,
+        range=(1, 10**10),
+        group="evaluation",
+        help="env steps between evaluations (rounded up to whole iterations)",
+    )
+    eval_episodes: int = setting(
+        100,
+        range=(1, 100_000),
+        group="evaluation",
+        help="reporting episodes per evaluation (the reported success_rate; the paper: 100)",
+    )
+    selection_episodes: int = setting(
+        100,
+        range=(0, 100_000),
+        group="evaluation",
+        help="selection episodes "
+        "per evaluation, which alone choose checkpoints/best and tuning (0: no "
+        "best checkpoint)",
+    )
+    eval_seed: int = setting(
+        0,
+        range=(0, 2**31 - 1),
+        group="evaluation",
+        help="seed of the evaluation "
+        "episodes, apart from --seed; the same for every algorithm and training seed, "
+        "so methods meet the same initial states",
+    )
     eval_mode: str = setting(
-        "sample", choices=EVAL_MODES, group="evaluation", choice_error="unknown eval mode {value!r}; allowed: "
-        "{allowed}", help="agent latents at evaluation: 'sample' (drawn from pi_theta, as the base policy "
+        "sample",
+        choices=EVAL_MODES,
+        group="evaluation",
+        choice_error="unknown eval mode {value!r}; allowed: {allowed}",
+        help="agent latents at evaluation: 'sample' (drawn from pi_theta, as the base policy "
         "draws z ~ N(0,I)) or 'mean' (the squashed means); jsrl: the agent's sampled or mean action; dppo: the "
-        "training sampler or DPPO's evaluation sampler; jsrl and dppo evaluate with 'mean', as their papers do")
+        "training sampler or DPPO's evaluation sampler; jsrl and dppo evaluate with 'mean', as their papers do",
+    )
     # ---- the authors' code (DSRL-NA, ajwagen/dsrl; DLSRL's published adapter, xianchaoxiu/DLSRL);
     # `legacy` is the earlier behaviour, kept as an option (docs/training.md, "Faithful to the
     # authors' code"). Static (compiled in). The adapter settings take their task's value
     # (configs/tasks.py) unless set; the defaults here are dlsrl_jax/adapter.py's (DLSRL's Lift).
     adapter: str = setting(
-        "published", choices=ADAPTERS, group="published", legacy="plain",
+        "published",
+        choices=ADAPTERS,
+        group="published",
+        legacy="plain",
         help="how u reaches the generator: 'published' (the authors' code: a gate code, delta = s(t) * gate * "
         "tanh(feature_scale f), penalties) or 'plain' (Eq. 8: delta = lambda_inj * f); dlsrl and dlsrl_rep "
-        "only")
+        "only",
+    )
     latent_critic_input: str = setting(
-        "features", choices=CRITIC_INPUTS, group="published", legacy="codes",
+        "features",
+        choices=CRITIC_INPUTS,
+        group="published",
+        legacy="codes",
         help=_PUBLISHED + "what Q_lat reads of it: 'features' (critic_effect_scale * delta) or 'codes' "
-        "(critic_effect_scale * s(t) * [u, g])")
+        "(critic_effect_scale * s(t) * [u, g])",
+    )
     episode_end: str = setting(
-        "time_limit", choices=("time_limit", "success"), group="published", legacy="success",
+        "time_limit",
+        choices=("time_limit", "success"),
+        group="published",
+        legacy="success",
         help="training episodes: 'time_limit' (robomimic for DSRL: success does not end an episode, each step "
         "pays its own success reward, the time limit is terminal) or 'success' (the first success ends it, "
-        "terminal; the time limit bootstraps); evaluation episodes always end at the first success")
+        "terminal; the time limit bootstraps); evaluation episodes always end at the first success",
+    )
     obs_normalization: str = setting(
-        "minmax", choices=("minmax", "none"), group="published", legacy="none",
+        "minmax",
+        choices=("minmax", "none"),
+        group="published",
+        legacy="none",
         help="what the actor and critics read: observations min-max normalised to [-1, 1] by the "
         "demonstrations' range (DSRL, shipped with the base policy) or raw ('none'); the generator keeps its "
-        "own normaliser")
+        "own normaliser",
+    )
     discount_mode: str = setting(
-        "chunk", choices=("chunk", "step"), group="published", legacy="step",
+        "chunk",
+        choices=("chunk", "step"),
+        group="published",
+        legacy="step",
         help="'chunk': gamma once per chunk transition (DSRL's learner sees a chunk as one step); 'step': "
-        "gamma^k for k executed steps")
+        "gamma^k for k executed steps",
+    )
     distill_schedule: str = setting(
-        "after_updates", choices=("after_updates", "per_update"), group="published", legacy="per_update",
+        "after_updates",
+        choices=("after_updates", "per_update"),
+        group="published",
+        legacy="per_update",
         help="'after_updates': --distill-steps distillation steps on fresh minibatches after each iteration's "
-        "updates (DSRL); 'per_update': one inside each update, on its TD minibatch")
-    distill_steps: int = setting(10, range=(1, 10_000), group="published", help="distillation steps per "
-                                 "vectorised env step with --distill-schedule=after_updates (DSRL: 10)")
+        "updates (DSRL); 'per_update': one inside each update, on its TD minibatch",
+    )
+    distill_steps: int = setting(
+        10,
+        range=(1, 10_000),
+        group="published",
+        help="distillation steps per vectorised env step with --distill-schedule=after_updates (DSRL: 10)",
+    )
     distill_pairing: str = setting(
-        "paired", choices=("paired", "min"), group="published", legacy="min",
+        "paired",
+        choices=("paired", "min"),
+        group="published",
+        legacy="min",
         help="Q_lat head i regresses on Q_act head i ('paired', DSRL) or every head on the min over Q_act's "
-        "heads ('min')")
-    log_std_min: float = setting(-20.0, range=(-100.0, 0.0), group="published", legacy=-5.0,
-                                 help="lower clamp of the actor's log std (DSRL: -20)")
-    initial_noise_clip: float = setting(1.5, range=(0.0, 100.0), group="published", legacy=0.0,
-                                        help="the initial random rollouts' z ~ N(0, I) clipped to [-c, c] "
-                                        "(DLSRL: 1.5); 0: not clipped (DSRL)")
-    gate_max: float = setting(_ADAPTER.gate_max, range=(0.0, 100.0), group="published", help=_PUBLISHED
-                              + "gate(g) = gate_max * sigmoid(gate_logit_scale g + gate_logit_bias)")
-    gate_logit_scale: float = setting(_ADAPTER.gate_logit_scale, range=(0.0, 1000.0), group="published",
-                                      help=_PUBLISHED + "the gate's logit scale")
-    gate_logit_bias: float = setting(_ADAPTER.gate_logit_bias, range=(-1000.0, 1000.0), group="published",
-                                     help=_PUBLISHED + "the gate's logit bias (a gate code of 0 gives gate_max * "
-                                     "sigmoid(bias))")
-    feature_scale: float = setting(_ADAPTER.feature_scale, range=(0.0, 1000.0), group="published",
-                                   help=_PUBLISHED + "f is bounded as tanh(feature_scale f)")
-    feature_init_std: float = setting(_ADAPTER.feature_init_std, range=(0.0, 1.0), group="published",
-                                      help=_PUBLISHED + "std of the mapper's output-layer init")
-    control_log_std_init: float = setting(_ADAPTER.control_log_std_init, range=(-20.0, 2.0), group="published",
-                                          help=_PUBLISHED + "the control and gate codes' initial log std "
-                                          "(added to the actor's output)")
-    critic_effect_scale: float = setting(_ADAPTER.critic_effect_scale, range=(0.0, 1e5), group="published",
-                                         help=_PUBLISHED + "multiplies the adapter's part of Q_lat's input "
-                                         "(DLSRL: Lift 20, Can 100)")
-    adapter_l2: float = setting(_ADAPTER.l2, range=(0.0, 1e4), group="published",
-                                help=_PUBLISHED + "actor-loss penalty on tanh(feature_scale f)^2")
-    adapter_gate_l1: float = setting(_ADAPTER.gate_l1, range=(0.0, 1e4), group="published",
-                                     help=_PUBLISHED + "actor-loss penalty on the gate")
-    control_code_l2: float = setting(_ADAPTER.control_l2, range=(0.0, 1e4), group="published",
-                                     help=_PUBLISHED + "actor-loss penalty on u^2")
-    gate_code_l2: float = setting(_ADAPTER.gate_code_l2, range=(0.0, 1e4), group="published",
-                                  help=_PUBLISHED + "actor-loss penalty on the gate code^2")
-    adapter_gradient_scale: float = setting(_ADAPTER.gradient_scale, range=(0.0, 100.0), group="published",
-                                            help=_PUBLISHED + "scales the gradient reaching the actor through "
-                                            "the adapter codes")
-    adapter_warmup: int = setting(_ADAPTER.warmup, range=(0, 10**10), group="published",
-                                  help=_PUBLISHED + "chunk transitions (all training envs) with s(t) = 0")
-    adapter_ramp: int = setting(_ADAPTER.ramp, range=(0, 10**10), group="published", help=_PUBLISHED
-                                + "chunk transitions over which s(t) then rises linearly to lambda_inj")
+        "heads ('min')",
+    )
+    log_std_min: float = setting(
+        -20.0,
+        range=(-100.0, 0.0),
+        group="published",
+        legacy=-5.0,
+        help="lower clamp of the actor's log std (DSRL: -20)",
+    )
+    initial_noise_clip: float = setting(
+        1.5,
+        range=(0.0, 100.0),
+        group="published",
+        legacy=0.0,
+        help="the initial random rollouts' z ~ N(0, I) clipped to [-c, c] (DLSRL: 1.5); 0: not clipped (DSRL)",
+    )
+    gate_max: float = setting(
+        _ADAPTER.gate_max,
+        range=(0.0, 100.0),
+        group="published",
+        help=_PUBLISHED + "gate(g) = gate_max * sigmoid(gate_logit_scale g + gate_logit_bias)",
+    )
+    gate_logit_scale: float = setting(
+        _ADAPTER.gate_logit_scale, range=(0.0, 1000.0), group="published", help=_PUBLISHED + "the gate's logit scale"
+    )
+    gate_logit_bias: float = setting(
+        _ADAPTER.gate_logit_bias,
+        range=(-1000.0, 1000.0),
+        group="published",
+        help=_PUBLISHED + "the gate's logit bias (a gate code of 0 gives gate_max * sigmoid(bias))",
+    )
+    feature_scale: float = setting(
+        _ADAPTER.feature_scale,
+        range=(0.0, 1000.0),
+        group="published",
+        help=_PUBLISHED + "f is bounded as tanh(feature_scale f)",
+    )
+    feature_init_std: float = setting(
+        _ADAPTER.feature_init_std,
+        range=(0.0, 1.0),
+        group="published",
+        help=_PUBLISHED + "std of the mapper's output-layer init",
+    )
+    control_log_std_init: float = setting(
+        _ADAPTER.control_log_std_init,
+        range=(-20.0, 2.0),
+        group="published",
+        help=_PUBLISHED + "the control and gate codes' initial log std (added to the actor's output)",
+    )
+    critic_effect_scale: float = setting(
+        _ADAPTER.critic_effect_scale,
+        range=(0.0, 1e5),
+        group="published",
+        help=_PUBLISHED + "multiplies the adapter's part of Q_lat's input (DLSRL: Lift 20, Can 100)",
+    )
+    adapter_l2: float = setting(
+        _ADAPTER.l2,
+        range=(0.0, 1e4),
+        group="published",
+        help=_PUBLISHED + "actor-loss penalty on tanh(feature_scale f)^2",
+    )
+    adapter_gate_l1: float = setting(
+        _ADAPTER.gate_l1, range=(0.0, 1e4), group="published", help=_PUBLISHED + "actor-loss penalty on the gate"
+    )
+    control_code_l2: float = setting(
+        _ADAPTER.control_l2, range=(0.0, 1e4), group="published", help=_PUBLISHED + "actor-loss penalty on u^2"
+    )
+    gate_code_l2: float = setting(
+        _ADAPTER.gate_code_l2,
+        range=(0.0, 1e4),
+        group="published",
+        help=_PUBLISHED + "actor-loss penalty on the gate code^2",
+    )
+    adapter_gradient_scale: float = setting(
+        _ADAPTER.gradient_scale,
+        range=(0.0, 100.0),
+        group="published",
+        help=_PUBLISHED + "scales the gradient reaching the actor through the adapter codes",
+    )
+    adapter_warmup: int = setting(
+        _ADAPTER.warmup,
+        range=(0, 10**10),
+        group="published",
+        help=_PUBLISHED + "chunk transitions (all training envs) with s(t) = 0",
+    )
+    adapter_ramp: int = setting(
+        _ADAPTER.ramp,
+        range=(0, 10**10),
+        group="published",
+        help=_PUBLISHED + "chunk transitions over which s(t) then rises linearly to lambda_inj",
+    )
     # ---- the baselines (--algo=jsrl, --algo=dppo; ALGO_SETTINGS): static, ignored by the other
     # algorithms. JSRL's curriculum: our choices (the paper gives none); DPPO's: its robomimic
     # settings (irom-princeton/dppo's configs).
-    jsrl_stages: int = setting(10, range=(1, 1000), group="jsrl", help="JSRL curriculum stages n: the guide's "
-                               "steps h go from h_0 down to 0 in n equal steps")
-    jsrl_tolerance: float = setting(0.9, range=(0.0, 1.0), group="jsrl", help="JSRL: a stage ends once the "
-                                    "recent training success rate reaches this fraction of the previous stage's")
-    jsrl_window: int = setting(100, range=(1, 100_000), group="jsrl", help="JSRL: finished training episodes "
-                               "of the current stage that make its recent success rate (a sliding window; a "
-                               "stage lasts at least this many)")
-    jsrl_start_steps: int = setting(0, range=(0, 1_000_000), group="jsrl", help="JSRL h_0, the guide's steps "
-                                    "at stage 0; 0 = the guide's mean training episode length over the initial "
-                                    "iterations (where it acts alone)")
-    dppo_ft_steps: int = setting(10, range=(1, 1000), group="dppo", help="DPPO K': the last K' DDPM denoising "
-                                 "steps are fine-tuned, the earlier ones stay the base policy's")
-    dppo_rollout_steps: int = setting(300, range=(1, 1_000_000), group="dppo", help="DPPO: vectorised chunk "
-                                      "steps per collection round (DPPO's n_steps); the round's num_envs x this "
-                                      "transitions are its data")
-    dppo_epochs: int = setting(10, range=(1, 1000), group="dppo", help="DPPO: epochs of minibatch "
-                               "(--batch-size) updates per round")
-    dppo_microbatch: int = setting(0, range=(0, 1 << 16), group="dppo", help="DPPO: each minibatch's "
-                                   "gradients are averaged over chunks of this many transitions (the same "
-                                   "update, the memory of one chunk); 0 = the whole minibatch in one pass; "
-                                   "must divide --batch-size")
-    dppo_gae_lambda: float = setting(0.95, range=(0.0, 1.0), group="dppo", help="DPPO: GAE lambda at the "
-                                     "env-step (chunk) level")
-    dppo_gamma_denoising: float = setting(0.99, range=(0.0, 1.0), group="dppo", help="DPPO: discount of the "
-                                          "denoising steps inside one env step (the advantage of step k is "
-                                          "scaled by this^(K'-1-k))")
-    dppo_clip: float = setting(0.01, range=(0.0, 1.0), group="dppo", help="DPPO: PPO ratio clip of the last "
-                               "denoising step")
-    dppo_clip_base: float = setting(0.001, range=(0.0, 1.0), group="dppo", help="DPPO: PPO ratio clip of the "
-                                    "first fine-tuned denoising step (exponential in between, see "
-                                    "--dppo-clip-rate)")
-    dppo_clip_rate: float = setting(3.0, range=(0.0, 100.0), group="dppo", help="DPPO: rate of the "
-                                    "exponential from --dppo-clip-base to --dppo-clip over the fine-tuned steps")
-    dppo_min_std: float = setting(0.1, range=(1e-6, 10.0), group="dppo", help="DPPO: floor of every denoising "
-                                  "step's std, for sampling and for the log-probabilities")
-    dppo_noise_clip: float = setting(3.0, range=(0.1, 100.0), group="dppo", help="DPPO: sampled denoising "
-                                     "noise clipped at this many std")
-    dppo_target_kl: float = setting(1.0, range=(0.0, 1e4), group="dppo", help="DPPO: a round's updates stop "
-                                    "once a minibatch's approximate KL exceeds this; 0 = never")
+    jsrl_stages: int = setting(
+        10,
+        range=(1, 1000),
+        group="jsrl",
+        help="JSRL curriculum stages n: the guide's steps h go from h_0 down to 0 in n equal steps",
+    )
+    jsrl_tolerance: float = setting(
+        0.9,
+        range=(0.0, 1.0),
+        group="jsrl",
+        help="JSRL: a stage ends once the recent training success rate reaches this fraction of the previous stage's",
+    )
+    jsrl_window: int = setting(
+        100,
+        range=(1, 100_000),
+        group="jsrl",
+        help="JSRL: finished training episodes "
+        "of the current stage that make its recent success rate (a sliding window; a "
+        "stage lasts at least this many)",
+    )
+    jsrl_start_steps: int = setting(
+        0,
+        range=(0, 1_000_000),
+        group="jsrl",
+        help="JSRL h_0, the guide's steps "
+        "at stage 0; 0 = the guide's mean training episode length over the initial "
+        "iterations (where it acts alone)",
+    )
+    dppo_ft_steps: int = setting(
+        10,
+        range=(1, 1000),
+        group="dppo",
+        help="DPPO K': the last K' DDPM denoising steps are fine-tuned, the earlier ones stay the base policy's",
+    )
+    dppo_rollout_steps: int = setting(
+        300,
+        range=(1, 1_000_000),
+        group="dppo",
+        help="DPPO: vectorised chunk "
+        "steps per collection round (DPPO's n_steps); the round's num_envs x this "
+        "transitions are its data",
+    )
+    dppo_epochs: int = setting(
+        10, range=(1, 1000), group="dppo", help="DPPO: epochs of minibatch (--batch-size) updates per round"
+    )
+    dppo_microbatch: int = setting(
+        0,
+        range=(0, 1 << 16),
+        group="dppo",
+        help="DPPO: each minibatch's "
+        "gradients are averaged over chunks of this many transitions (the same "
+        "update, the memory of one chunk); 0 = the whole minibatch in one pass; "
+        "must divide --batch-size",
+    )
+    dppo_gae_lambda: float = setting(
+        0.95, range=(0.0, 1.0), group="dppo", help="DPPO: GAE lambda at the env-step (chunk) level"
+    )
+    dppo_gamma_denoising: float = setting(
+        0.99,
+        range=(0.0, 1.0),
+        group="dppo",
+        help="DPPO: discount of the "
+        "denoising steps inside one env step (the advantage of step k is "
+        "scaled by this^(K'-1-k))",
+    )
+    dppo_clip: float = setting(
+        0.01, range=(0.0, 1.0), group="dppo", help="DPPO: PPO ratio clip of the last denoising step"
+    )
+    dppo_clip_base: float = setting(
+        0.001,
+        range=(0.0, 1.0),
+        group="dppo",
+        help="DPPO: PPO ratio clip of the "
+        "first fine-tuned denoising step (exponential in between, see "
+        "--dppo-clip-rate)",
+    )
+    dppo_clip_rate: float = setting(
+        3.0,
+        range=(0.0, 100.0),
+        group="dppo",
+        help="DPPO: rate of the exponential from --dppo-clip-base to --dppo-clip over the fine-tuned steps",
+    )
+    dppo_min_std: float = setting(
+        0.1,
+        range=(1e-6, 10.0),
+        group="dppo",
+        help="DPPO: floor of every denoising step's std, for sampling and for the log-probabilities",
+    )
+    dppo_noise_clip: float = setting(
+        3.0, range=(0.1, 100.0), group="dppo", help="DPPO: sampled denoising noise clipped at this many std"
+    )
+    dppo_target_kl: float = setting(
+        1.0,
+        range=(0.0, 1e4),
+        group="dppo",
+        help="DPPO: a round's updates stop once a minibatch's approximate KL exceeds this; 0 = never",
+    )
     # ---- where the run goes and what it grids over ----
     sweep: tuple[tuple[str, tuple[float, ...]], ...] = setting(
-        (), check=_check_sweep, allowed=lambda: f"NAME one of {sorted(FLOAT_HPARAMS)}", default_text="default: "
-        "none", cli={"action": "append", "default": [], "metavar": "NAME=V1,V2,..."},
+        (),
+        check=_check_sweep,
+        allowed=lambda: f"NAME one of {sorted(FLOAT_HPARAMS)}",
+        default_text="default: none",
+        cli={"action": "append", "default": [], "metavar": "NAME=V1,V2,..."},
         from_flag=lambda specs: parse_sweep(specs),
-        help="vmap a grid over float hyperparameters (repeatable), e.g. --sweep lambda_inj=0,0.03,0.06,0.09")
-    out: str | None = setting(None, check=_check_path, help="run folder", default_text="default: "
-                              "runs/<env>-<algo>-<generator>-seed<seed>, with -2, -3, ... appended when it exists")
-    resume: bool = setting(False, switch=True, help="continue the run in --out (or the newest default folder) "
-                           "from its latest checkpoint")
+        help="vmap a grid over float hyperparameters (repeatable), e.g. --sweep lambda_inj=0,0.03,0.06,0.09",
+    )
+    out: str | None = setting(
+        None,
+        check=_check_path,
+        help="run folder",
+        default_text="default: runs/<env>-<algo>-<generator>-seed<seed>, with -2, -3, ... appended when it exists",
+    )
+    resume: bool = setting(
+        False, switch=True, help="continue the run in --out (or the newest default folder) from its latest checkpoint"
+    )
     checkpoints: bool = setting(True, flag="--no-checkpoints", switch=False, help="write no orbax checkpoints")
 
     # ---- derived quantities (static shapes of the compiled program) ----
@@ -347,7 +591,7 @@ class TrainConfig:
     @staticmethod
     def from_json(d: dict[str, Any]) -> TrainConfig:
         """A saved config: fields it lacks read their `legacy` value, else their default."""
-        d = dict(d)
+        d = with_current_names(d)
         d["sweep"] = tuple((k, tuple(float(x) for x in v)) for k, v in d.get("sweep", {}).items())
         d = {**LEGACY_VALUES, **d}  # a config saved before a setting existed ran its earlier behaviour
         known = {f.name for f in dataclasses.fields(TrainConfig)}
@@ -362,14 +606,17 @@ def parse_inject_blocks(spec: str, num_blocks: int | None = None) -> tuple[int, 
     try:
         blocks = tuple(sorted({int(s) for s in spec.split(",") if s.strip()}))
     except ValueError:
-        raise ValueError(f"--inject-blocks={spec!r}: expected 'all' or comma separated block "
-                         "indices such as '0,1,2,3'") from None
+        raise ValueError(
+            f"--inject-blocks={spec!r}: expected 'all' or comma separated block indices such as '0,1,2,3'"
+        ) from None
     if not blocks:
         raise ValueError("--inject-blocks is empty; use 'all' or indices such as '0,3'")
     if min(blocks) < 0 or (num_blocks is not None and max(blocks) >= num_blocks):
-        raise ValueError(f"--inject-blocks={spec!r}: indices must be in [0, {num_blocks})"
-                         if num_blocks is not None else
-                         f"--inject-blocks={spec!r}: indices must be >= 0")
+        raise ValueError(
+            f"--inject-blocks={spec!r}: indices must be in [0, {num_blocks})"
+            if num_blocks is not None
+            else f"--inject-blocks={spec!r}: indices must be >= 0"
+        )
     return blocks
 
 
@@ -379,13 +626,14 @@ def parse_sweep(specs: list[str] | tuple[str, ...]) -> tuple[tuple[str, tuple[fl
     seen = set()
     for spec in specs:
         if "=" not in spec:
-            raise ValueError(f"--sweep {spec!r}: expected NAME=V1,V2,... with NAME one of "
-                             f"{sorted(FLOAT_HPARAMS)}")
+            raise ValueError(f"--sweep {spec!r}: expected NAME=V1,V2,... with NAME one of {sorted(FLOAT_HPARAMS)}")
         name, values = spec.split("=", 1)
         name = name.strip().replace("-", "_")
         if name not in FLOAT_HPARAMS:
-            raise ValueError(f"--sweep {spec!r}: {name!r} is not a sweepable float hyperparameter; "
-                             f"sweepable: {sorted(FLOAT_HPARAMS)}")
+            raise ValueError(
+                f"--sweep {spec!r}: {name!r} is not a sweepable float hyperparameter; "
+                f"sweepable: {sorted(FLOAT_HPARAMS)}"
+            )
         if name in seen:
             raise ValueError(f"--sweep names {name!r} twice")
         seen.add(name)
@@ -406,25 +654,49 @@ _KINDS = settings_lib.kinds_of(TrainConfig)
 
 def _table(group: str) -> dict[str, tuple[type, tuple, str]]:
     """name -> (type, allowed (a closed range, or the choices), help) of one group's fields."""
-    return {name: (_KINDS[name], s.choices if s.choices is not None else s.range, s.help)
-            for name, s in SETTINGS.items() if s.group == group}
+    return {
+        name: (_KINDS[name], s.choices if s.choices is not None else s.range, s.help)
+        for name, s in SETTINGS.items()
+        if s.group == group
+    }
 
 
 # name -> (allowed closed range, help) of the sweepable floats, in declaration order
-# (dlsrl_jax.agent.Hparams is built from it): they are not baked into the compiled program but
+# (dlsrl_jax.algos.hparams.Hparams is built from it): they are not baked into the compiled program but
 # travel as a pytree argument, so a sweep vmaps over them (`--sweep lambda_inj=0,0.03,0.06,0.09`).
 FLOAT_HPARAMS: dict[str, tuple[tuple[float, float], str]] = {
-    name: (s.range, s.help) for name, s in SETTINGS.items() if s.sweepable}
+    name: (s.range, s.help) for name, s in SETTINGS.items() if s.sweepable
+}
 # The settings that follow the authors' code: name -> (type, allowed, help).
 PUBLISHED_SETTINGS: dict[str, tuple[type, tuple, str]] = _table("published")
 # What these settings were before they followed the authors' code: a saved config without a field
 # reads it at this value (TrainConfig.from_json), and a run's identity leaves it out at this value,
 # so earlier runs keep resuming and reporting as what they were.
 LEGACY_VALUES: dict[str, object] = {
-    name: s.legacy for name, s in SETTINGS.items() if s.legacy is not settings_lib.NO_LEGACY}
+    name: s.legacy for name, s in SETTINGS.items() if s.legacy is not settings_lib.NO_LEGACY
+}
 # The adapter settings a task sets (configs/tasks.py TaskDefaults.adapter), in declaration order.
 TASK_ADAPTER_FIELDS: tuple[str, ...] = tuple(
-    name for name in SETTINGS if any(name in t.adapter for t in tasks_lib.TASKS.values()))
+    name for name in SETTINGS if any(name in t.adapter for t in tasks_lib.TASKS.values())
+)
+# Fields renamed since runs were saved: old name -> (current name, what an old value means now).
+# A saved config or identity reads under the current names (TrainConfig.from_json,
+# dlsrl_jax.driver.identity_matches), so committed runs keep resuming and counting as done.
+RENAMED_FIELDS: dict[str, tuple[str, Any]] = {
+    "mapper_shared_tokens": ("per_token_features", lambda shared: not shared),
+    "initial_random_iterations": ("initial_rollout_iterations", lambda iterations: iterations),
+}
+
+
+def with_current_names(saved: dict[str, Any]) -> dict[str, Any]:
+    """A saved config's or identity's dict with its renamed fields under their current names."""
+    out = dict(saved)
+    for old, (new, meaning) in RENAMED_FIELDS.items():
+        if old in out:
+            out[new] = meaning(out.pop(old))
+    return out
+
+
 # Settings of the baselines (--algo=jsrl, --algo=dppo): name -> (type, allowed closed range, help).
 ALGO_SETTINGS: dict[str, tuple[type, tuple[float, float], str]] = {**_table("jsrl"), **_table("dppo")}
 
@@ -437,8 +709,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     """
     settings_lib.validate_fields(cfg)
     if cfg.buffer_size < cfg.num_envs:
-        raise ValueError(f"buffer_size={cfg.buffer_size} must hold at least one iteration "
-                         f"(num_envs={cfg.num_envs})")
+        raise ValueError(f"buffer_size={cfg.buffer_size} must hold at least one iteration (num_envs={cfg.num_envs})")
     if cfg.algo == "base" and cfg.sweep:
         raise ValueError("--algo=base evaluates the frozen policy only; --sweep has nothing to sweep")
     validate_dppo(cfg)
@@ -450,17 +721,25 @@ def validate_dppo(cfg: TrainConfig) -> None:
     if cfg.algo != "dppo":
         return
     if cfg.generator != "diffusion":
-        raise ValueError(f"--algo=dppo fine-tunes a diffusion policy through its stochastic DDPM denoising "
-                         f"steps (DPPO); the {cfg.generator} policy has none: use --generator=diffusion")
+        raise ValueError(
+            f"--algo=dppo fine-tunes a diffusion policy through its stochastic DDPM denoising "
+            f"steps (DPPO); the {cfg.generator} policy has none: use --generator=diffusion"
+        )
     if cfg.num_envs * cfg.dppo_rollout_steps < cfg.batch_size:
-        raise ValueError(f"batch_size={cfg.batch_size} is more than one DPPO round holds (num_envs x "
-                         f"dppo_rollout_steps = {cfg.num_envs * cfg.dppo_rollout_steps}); allowed: at most that")
+        raise ValueError(
+            f"batch_size={cfg.batch_size} is more than one DPPO round holds (num_envs x "
+            f"dppo_rollout_steps = {cfg.num_envs * cfg.dppo_rollout_steps}); allowed: at most that"
+        )
     if cfg.dppo_microbatch and cfg.batch_size % cfg.dppo_microbatch:
-        raise ValueError(f"dppo_microbatch={cfg.dppo_microbatch} must divide batch_size={cfg.batch_size} "
-                         "(equal chunks give the minibatch's mean gradient); allowed: 0 or a divisor")
+        raise ValueError(
+            f"dppo_microbatch={cfg.dppo_microbatch} must divide batch_size={cfg.batch_size} "
+            "(equal chunks give the minibatch's mean gradient); allowed: 0 or a divisor"
+        )
     if cfg.dppo_clip_base > cfg.dppo_clip:
-        raise ValueError(f"dppo_clip_base={cfg.dppo_clip_base} must be <= dppo_clip={cfg.dppo_clip} (the "
-                         "earlier denoising steps get the smaller clip)")
+        raise ValueError(
+            f"dppo_clip_base={cfg.dppo_clip_base} must be <= dppo_clip={cfg.dppo_clip} (the "
+            "earlier denoising steps get the smaller clip)"
+        )
 
 
 # The task settings that count the published initial rollouts' transitions (_scale_adapter_schedule).
@@ -511,9 +790,9 @@ def _scale_adapter_schedule(values: dict[str, Any], task, overrides: dict) -> No
     ratio, so the adapter comes on at the same point relative to the start of learning. The
     published rollouts give the published values; a value set by the caller is kept.
     """
-    initial = values.get("initial_random_iterations", TrainConfig.initial_random_iterations)
+    initial = values.get("initial_rollout_iterations", TrainConfig.initial_rollout_iterations)
     envs = values.get("num_envs", TrainConfig.num_envs)
-    ratio = initial * envs / (task.initial_random_iterations * tasks_lib.PUBLISHED_NUM_ENVS)
+    ratio = initial * envs / (task.initial_rollout_iterations * tasks_lib.PUBLISHED_NUM_ENVS)
     for name in SCALED_BY_INITIAL_ROLLOUTS:
         if overrides.get(name) is None and ratio != 1.0:
             values[name] = int(round(values[name] * ratio))

@@ -87,8 +87,7 @@ def delta(spec: AdapterSpec, f: jax.Array, gate_code: jax.Array, runtime_scale) 
     return runtime_scale * gate(spec, gate_code) * bounded_feature(spec, f)
 
 
-def critic_input(spec: AdapterSpec, u: jax.Array, gate_code: jax.Array, f: jax.Array,
-                 runtime_scale) -> jax.Array:
+def critic_input(spec: AdapterSpec, u: jax.Array, gate_code: jax.Array, f: jax.Array, runtime_scale) -> jax.Array:
     """The adapter's part of Q_lat's input (inferred: scaled to order 1 by critic_effect_scale).
 
     "codes": critic_effect_scale * s(t) * [u, g] (0.6 for Lift at s = 0.03, 3 for Can): the
@@ -111,10 +110,12 @@ def penalties(spec: AdapterSpec, f: jax.Array, u: jax.Array, gate_code: jax.Arra
     l2 * tanh(feature_scale f)^2 + gate_l1 * gate(g) + control_l2 * u^2 + gate_code_l2 * g^2:
     each pulls its quantity towards 0, i.e. towards the frozen policy.
     """
-    return (spec.l2 * jnp.mean(jnp.square(bounded_feature(spec, f)))
-            + spec.gate_l1 * jnp.mean(gate(spec, gate_code))
-            + spec.control_l2 * jnp.mean(jnp.square(u))
-            + spec.gate_code_l2 * jnp.mean(jnp.square(gate_code)))
+    return (
+        spec.l2 * jnp.mean(jnp.square(bounded_feature(spec, f)))
+        + spec.gate_l1 * jnp.mean(gate(spec, gate_code))
+        + spec.control_l2 * jnp.mean(jnp.square(u))
+        + spec.gate_code_l2 * jnp.mean(jnp.square(gate_code))
+    )
 
 
 def scale_gradient(x: jax.Array, scale: float) -> jax.Array:

@@ -39,8 +39,7 @@ def use_compile_cache(spec: str) -> pathlib.Path | None:
     return folder
 
 
-_CACHE_EVENTS = {"/jax/compilation_cache/cache_hits": "hits",
-                 "/jax/compilation_cache/cache_misses": "misses"}
+_CACHE_EVENTS = {"/jax/compilation_cache/cache_hits": "hits", "/jax/compilation_cache/cache_misses": "misses"}
 _cache_counts: collections.Counter = collections.Counter()
 
 

@@ -28,7 +28,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import numpy as np
@@ -51,7 +52,7 @@ class ClusterConfig:
     process_id: int | None = None
 
     @classmethod
-    def from_env(cls, environ: dict[str, str] | None = None) -> "ClusterConfig":
+    def from_env(cls, environ: dict[str, str] | None = None) -> ClusterConfig:
         """Reads the ``DLSRL_*`` variables; missing ones stay None."""
         environ = os.environ if environ is None else environ
 
@@ -75,17 +76,12 @@ class ClusterConfig:
 
     def validate(self) -> None:
         if self.num_processes is not None and self.num_processes < 1:
-            raise ValueError(
-                f"num_processes={self.num_processes}: must be >= 1"
-            )
+            raise ValueError(f"num_processes={self.num_processes}: must be >= 1")
         if self.process_id is not None:
             if self.process_id < 0:
                 raise ValueError(f"process_id={self.process_id}: must be >= 0")
             if self.num_processes is not None and self.process_id >= self.num_processes:
-                raise ValueError(
-                    f"process_id={self.process_id} must be < num_processes="
-                    f"{self.num_processes}"
-                )
+                raise ValueError(f"process_id={self.process_id} must be < num_processes={self.num_processes}")
         multi = self.num_processes is not None and self.num_processes > 1
         if multi and self.coordinator_address is None:
             raise ValueError(
@@ -96,9 +92,7 @@ class ClusterConfig:
 
     @property
     def is_multi_host(self) -> bool:
-        return self.coordinator_address is not None or (
-            self.num_processes is not None and self.num_processes > 1
-        )
+        return self.coordinator_address is not None or (self.num_processes is not None and self.num_processes > 1)
 
 
 def initialize(cluster: ClusterConfig) -> None:
@@ -170,9 +164,7 @@ def shard_leading_axis(tree: Any, mesh: Mesh, axis: str) -> Any:
         check_divisible(sizes.pop(), mesh, f"leading axis '{axis}'")
     split = leading_axis_sharding(mesh, axis)
     whole = replicated_sharding(mesh)
-    return jax.tree.map(
-        lambda x: jax.device_put(x, split if np.ndim(x) > 0 else whole), tree
-    )
+    return jax.tree.map(lambda x: jax.device_put(x, split if np.ndim(x) > 0 else whole), tree)
 
 
 def replicate(tree: Any, mesh: Mesh) -> Any:
@@ -246,8 +238,9 @@ class Placement:
         return replicate(tree, self.mesh)
 
 
-def plan_placement(num_agents: int, num_envs: int, *, devices: int | None = None,
-                   layout: str = "agents") -> Placement | None:
+def plan_placement(
+    num_agents: int, num_envs: int, *, devices: int | None = None, layout: str = "agents"
+) -> Placement | None:
     """Chooses the mesh for a run; None means plain one-device execution.
 
     `devices` None or 0: all devices; with layout "agents" and an agent
@@ -268,7 +261,8 @@ def plan_placement(num_agents: int, num_envs: int, *, devices: int | None = None
             raise ValueError(
                 f"{what}={size} cannot be split evenly over --devices={n}; choose a "
                 f"device count that divides {size}"
-                + (" or --shard=envs for one large run" if layout == "agents" else ""))
+                + (" or --shard=envs for one large run" if layout == "agents" else "")
+            )
     else:
         n = largest_divisor_at_most(size, n)
     if n == 1:

@@ -63,8 +63,7 @@ class EvalEpisodes:
         return int(self.reset_keys.shape[0])
 
 
-def family_episodes(eval_seed: int, family: str, num_episodes: int,
-                    training_seed: int | None = None) -> EvalEpisodes:
+def family_episodes(eval_seed: int, family: str, num_episodes: int, training_seed: int | None = None) -> EvalEpisodes:
     """Episodes 0..num_episodes-1 of `family` ('reporting' or 'selection') at `eval_seed`.
 
     training_seed: the family of that training seed (what training runs use); None: the
@@ -88,8 +87,9 @@ def family_episodes(eval_seed: int, family: str, num_episodes: int,
     return EvalEpisodes(reset_keys=fold(episode, 0), act_keys=fold(episode, 1))
 
 
-def evaluation_episodes(eval_seed: int, num_reporting: int, num_selection: int,
-                        training_seed: int | None = None) -> EvalEpisodes:
+def evaluation_episodes(
+    eval_seed: int, num_reporting: int, num_selection: int, training_seed: int | None = None
+) -> EvalEpisodes:
     """The reporting episodes followed by the selection episodes, run as one batch.
 
     Split the per-episode results of a rollout with `split_families(x, num_reporting)`.
@@ -106,8 +106,7 @@ def agent_episodes(eval_seed: int, training_seeds, num_reporting: int, num_selec
 
     Agents of one seed (a sweep's settings) share episodes; different seeds do not.
     """
-    per_agent = [evaluation_episodes(eval_seed, num_reporting, num_selection, int(k))
-                 for k in training_seeds]
+    per_agent = [evaluation_episodes(eval_seed, num_reporting, num_selection, int(k)) for k in training_seeds]
     return jax.tree.map(lambda *x: jnp.stack(x), *per_agent)
 
 

@@ -102,15 +102,19 @@ def _pack(tree: Any) -> dict[str, Any]:
 
 def _unpack(like: Any, packed: dict[str, Any]) -> Any:
     leaves, treedef = jax.tree.flatten(like)
-    out = [packed[str(i)] if np.size(x) > 0 else jnp.zeros(np.shape(x), x.dtype)
-           for i, x in enumerate(leaves)]
+    out = [packed[str(i)] if np.size(x) > 0 else jnp.zeros(np.shape(x), x.dtype) for i, x in enumerate(leaves)]
     return jax.tree.unflatten(treedef, out)
 
 
 def _save_composite(path: pathlib.Path, tree: Any, meta: dict) -> None:
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
-        ckpt.save(path, args=ocp.args.Composite(state=ocp.args.StandardSave(_pack(tree)),
-                                                meta=ocp.args.JsonSave(to_jsonable(meta))), force=True)
+        ckpt.save(
+            path,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardSave(_pack(tree)), meta=ocp.args.JsonSave(to_jsonable(meta))
+            ),
+            force=True,
+        )
 
 
 def save_replacing(path: str | pathlib.Path, tree: Any, meta: dict) -> pathlib.Path:
@@ -147,8 +151,9 @@ def restore(path: str | pathlib.Path, like: Any) -> tuple[Any, dict]:
     path = _existing(pathlib.Path(path).resolve())
     abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _pack(like))
     with ocp.Checkpointer(ocp.CompositeCheckpointHandler()) as ckpt:
-        out = ckpt.restore(path, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract),
-                                                         meta=ocp.args.JsonRestore()))
+        out = ckpt.restore(
+            path, args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore())
+        )
     # Re-create the arrays as ordinary (uncommitted) device arrays, like the ones the
     # compiled programs return; committed arrays would make jit compile a second time.
     packed = {k: jnp.asarray(np.asarray(v)) for k, v in out["state"].items()}

@@ -76,9 +76,11 @@ class TrainState:
 
 def tree_where(cond: jax.Array, on_true, on_false):
     """Per-leading-index select between two pytrees of batched arrays."""
+
     def pick(a, b):
         c = jnp.reshape(cond, cond.shape + (1,) * (a.ndim - cond.ndim))
         return jnp.where(c, a, b)
+
     return jax.tree.map(pick, on_true, on_false)
 
 
@@ -113,12 +115,10 @@ def execute_chunk(env, env_state, actions: jax.Array, alive: jax.Array, reward_s
 
     zeros = jnp.zeros((n,), jnp.float32)
     carry = (env_state, alive.astype(jnp.float32), zeros, zeros, zeros, zeros)
-    (state, alive_out, reward, steps, success, unstable), _ = jax.lax.scan(body, carry,
-                                                                 jnp.swapaxes(actions, 0, 1))
+    (state, alive_out, reward, steps, success, unstable), _ = jax.lax.scan(body, carry, jnp.swapaxes(actions, 0, 1))
     done = state.done
     truncated = done * state.info["truncation"]
-    return state, dict(reward=reward, steps=steps, success=success, done=done, truncated=truncated,
-                       unstable=unstable)
+    return state, dict(reward=reward, steps=steps, success=success, done=done, truncated=truncated, unstable=unstable)
 
 
 def reset_done(env, env_state, key):
@@ -178,7 +178,7 @@ class Programs:
 
     algorithm: Algorithm
     iterations_per_interval: int
-    warmup_iterations: int
+    initial_rollout_iterations: int
     env_steps_per_iteration: int
     init: Any  # (keys (A, 2), hp[A], gen_params=the policy's) -> TrainState[A]
     train_interval: Any  # (state[A], hp[A], gen_params) -> (state[A], metrics[A])
@@ -204,6 +204,85 @@ def set_progress_listener(listener) -> None:
     _PROGRESS_LISTENER[0] = listener
 
 
+def _collector(cfg: TrainConfig, env, policy, algo):
+    """collect_one(state, hp, gen_params, in_initial_rollouts) -> (state, stats): one agent acts,
+    executes its chunk in every env, stores the transition and resets the finished envs."""
+    n_envs, horizon = cfg.num_envs, policy.horizon
+
+    def collect_one(state: TrainState, hp: Hparams, gen_params, in_initial_rollouts):
+        key, k_act, k_noise, k_reset = jax.random.split(state.key, 4)
+        obs = state.env_state.obs
+        actions, aux = algo.act(state, hp, gen_params, obs, (k_act, k_noise), in_initial_rollouts)
+        chex.assert_shape(actions, (n_envs, horizon, policy.action_dim))
+        alive = 1.0 - state.env_state.done
+        env_state, chunk = execute_chunk(env, state.env_state, actions, alive, hp.reward_shift)
+        transition = dict(
+            obs=obs,
+            actions=actions,
+            reward=chunk["reward"],
+            next_obs=env_state.obs,
+            discount_steps=chunk["steps"],
+            terminal=chunk["done"] * (1.0 - chunk["truncated"]),
+            done=chunk["done"],
+            success=chunk["success"],
+            episode_steps=env_state.info["steps"],
+        )
+        state = algo.store(state, hp, transition, aux)
+        finished = chunk["done"]
+        # an episode that runs on after success (envs/time_limit.py) succeeded if any step did
+        episode_success = env_state.metrics.get("episode_success", chunk["success"])
+        env_state = reset_done(env, env_state, k_reset)
+        state = state.replace(
+            env_state=env_state, key=key, iteration=state.iteration + 1, env_steps=state.env_steps + n_envs * horizon
+        )
+        stats = dict(
+            episodes=jnp.sum(finished),
+            successes=jnp.sum(finished * episode_success),
+            unstable=jnp.sum(chunk["unstable"]),
+        )
+        return state, stats
+
+    return collect_one
+
+
+def _updater(algo):
+    """updates_one(state, hp, gen_params) -> (state, metrics): one agent's updates of an
+    iteration, counting them and remembering the first iteration whose update was non-finite."""
+
+    def updates_one(state: TrainState, hp: Hparams, gen_params):
+        key, k_upd = jax.random.split(state.key)
+        state, metrics, finite, n_updates = algo.update(state, hp, gen_params, k_upd)
+        first_bad = jnp.where((state.nonfinite_iteration < 0) & ~finite, state.iteration - 1, state.nonfinite_iteration)
+        state = state.replace(key=key, updates=state.updates + n_updates, nonfinite_iteration=first_bad)
+        return state, metrics
+
+    return updates_one
+
+
+def _report_every(iteration, every: int) -> None:
+    """A host callback with the iterations done, at every `every`-th iteration (progress only)."""
+    jax.lax.cond(
+        (iteration + 1) % every == 0,
+        lambda: jax.debug.callback(report_progress, iteration + 1),
+        lambda: None,
+    )
+
+
+def _interval_metrics(algo, states: TrainState, stats, upd, updated) -> dict:
+    """Per-agent metrics of an interval: update metrics averaged over the iterations that
+    updated, training episodes and their success, unstable episodes, the algorithm's report."""
+    n_updated = jnp.sum(updated, axis=0)
+    metrics = {k: jnp.sum(v * updated, axis=0) / jnp.maximum(n_updated, 1.0) for k, v in upd.items()}
+    episodes = jnp.sum(stats["episodes"], axis=0)
+    metrics["train_episodes"] = episodes
+    metrics["train_success_rate"] = jnp.sum(stats["successes"], axis=0) / jnp.maximum(episodes, 1.0)
+    metrics["updated_iterations"] = n_updated
+    # training episodes the simulation ended by going non-finite (envs/base.py)
+    metrics["train_unstable_episodes"] = jnp.sum(stats["unstable"], axis=0)
+    metrics.update(jax.vmap(algo.report)(states))
+    return metrics
+
+
 def _interval_program(cfg: TrainConfig, env, policy, algo, progress_ticks: int = 0):
     """The training interval of `algo`: `iters` iterations of collection (every agent) and
     updates when due, under one lax.scan; returns the states and per-agent interval metrics.
@@ -211,83 +290,40 @@ def _interval_program(cfg: TrainConfig, env, policy, algo, progress_ticks: int =
     progress_ticks > 0: about that many host callbacks per interval report the iterations done
     (report_progress), so a bar moves inside an interval; they read the iteration counter only.
     """
-    n_envs = cfg.num_envs
-    horizon = policy.horizon
-    iters = cfg.iterations_per_interval(horizon)
-    warmup = cfg.initial_random_iterations
-
-    # ---- collection: act, execute the chunk, store, reset; one agent --------
-    def collect_one(state: TrainState, hp: Hparams, gen_params, warm):
-        key, k_act, k_noise, k_reset = jax.random.split(state.key, 4)
-        obs = state.env_state.obs
-        actions, aux = algo.act(state, hp, gen_params, obs, (k_act, k_noise), warm)
-        chex.assert_shape(actions, (n_envs, horizon, policy.action_dim))
-        alive = 1.0 - state.env_state.done
-        env_state, chunk = execute_chunk(env, state.env_state, actions, alive, hp.reward_shift)
-        transition = dict(obs=obs, actions=actions, reward=chunk["reward"], next_obs=env_state.obs,
-                          discount_steps=chunk["steps"],
-                          terminal=chunk["done"] * (1.0 - chunk["truncated"]), done=chunk["done"],
-                          success=chunk["success"], episode_steps=env_state.info["steps"])
-        state = algo.store(state, hp, transition, aux)
-        finished = chunk["done"]
-        # an episode that runs on after success (envs/time_limit.py) succeeded if any step did
-        episode_success = env_state.metrics.get("episode_success", chunk["success"])
-        env_state = reset_done(env, env_state, k_reset)
-        state = state.replace(env_state=env_state, key=key, iteration=state.iteration + 1,
-                              env_steps=state.env_steps + n_envs * horizon)
-        stats = dict(episodes=jnp.sum(finished), successes=jnp.sum(finished * episode_success),
-                     unstable=jnp.sum(chunk["unstable"]))
-        return state, stats
-
-    # ---- updates, one agent -------------------------------------------------
-    def updates_one(state: TrainState, hp: Hparams, gen_params):
-        key, k_upd = jax.random.split(state.key)
-        state, metrics, finite, n_updates = algo.update(state, hp, gen_params, k_upd)
-        first_bad = jnp.where((state.nonfinite_iteration < 0) & ~finite, state.iteration - 1,
-                              state.nonfinite_iteration)
-        state = state.replace(key=key, updates=state.updates + n_updates, nonfinite_iteration=first_bad)
-        return state, metrics
+    iters = cfg.iterations_per_interval(policy.horizon)
+    initial_rollouts = cfg.initial_rollout_iterations
+    collect_one, updates_one = _collector(cfg, env, policy, algo), _updater(algo)
 
     def zero_update_metrics(num_agents):
         return {k: jnp.zeros((num_agents,)) for k in algo.metric_names}
 
-    # ---- an interval --------------------------------------------------------
     def train_interval(states: TrainState, hp: Hparams, gen_params):
         num_agents = states.iteration.shape[0]
 
         def body(states, _):
             # Unbatched: every agent of a sweep is at the same iteration.
             iteration = states.iteration[0]
-            warm = iteration < warmup
+            in_initial_rollouts = iteration < initial_rollouts
             states, stats = jax.vmap(collect_one, in_axes=(0, 0, None, None))(
-                states, hp, gen_params, warm)
+                states, hp, gen_params, in_initial_rollouts
+            )
             if algo.makes_updates:
                 due = algo.update_due(iteration)
                 states, upd = jax.lax.cond(
                     due,
                     lambda s: jax.vmap(updates_one, in_axes=(0, 0, None))(s, hp, gen_params),
                     lambda s: (s, zero_update_metrics(num_agents)),
-                    states)
+                    states,
+                )
                 updated = jnp.broadcast_to(due, (num_agents,)).astype(jnp.float32)
             else:
                 upd, updated = zero_update_metrics(num_agents), jnp.zeros((num_agents,))
             if progress_ticks:
-                every = max(1, iters // progress_ticks)
-                jax.lax.cond((iteration + 1) % every == 0,
-                             lambda: jax.debug.callback(report_progress, iteration + 1), lambda: None)
+                _report_every(iteration, max(1, iters // progress_ticks))
             return states, (stats, upd, updated)
 
         states, (stats, upd, updated) = jax.lax.scan(body, states, None, length=iters)
-        n_updated = jnp.sum(updated, axis=0)
-        metrics = {k: jnp.sum(v * updated, axis=0) / jnp.maximum(n_updated, 1.0) for k, v in upd.items()}
-        episodes = jnp.sum(stats["episodes"], axis=0)
-        metrics["train_episodes"] = episodes
-        metrics["train_success_rate"] = jnp.sum(stats["successes"], axis=0) / jnp.maximum(episodes, 1.0)
-        metrics["updated_iterations"] = n_updated
-        # training episodes the simulation ended by going non-finite (envs/base.py)
-        metrics["train_unstable_episodes"] = jnp.sum(stats["unstable"], axis=0)
-        metrics.update(jax.vmap(algo.report)(states))
-        return states, metrics
+        return states, _interval_metrics(algo, states, stats, upd, updated)
 
     return train_interval
 
@@ -295,6 +331,7 @@ def _interval_program(cfg: TrainConfig, env, policy, algo, progress_ticks: int =
 def _evaluation_programs(env, algo, horizon: int):
     """evaluate (the agents' own policies) and evaluate_base (the frozen one): one compiled
     program, the `base` flag traced."""
+
     # ---- evaluation ---------------------------------------------------------
     def evaluate_one(state: TrainState, hp: Hparams, gen_params, base, episodes):
         """Per-episode success and length of one agent on `episodes` (rollout_episodes).
@@ -302,6 +339,7 @@ def _evaluation_programs(env, algo, horizon: int):
         base (an unbatched traced bool): the frozen policy (z ~ N(0, I), no injection)
         instead of the agent's own; one compiled program serves both.
         """
+
         def act(obs, keys):
             return algo.eval_act(state, hp, gen_params, obs, keys, base)
 
@@ -333,8 +371,7 @@ def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Pr
     """Compile-ready functions for `cfg` on `env` with the frozen `policy` (progress_ticks: see
     _interval_program)."""
     if env.observation_size != policy.obs_dim:
-        raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim "
-                         f"{policy.obs_dim}")
+        raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim {policy.obs_dim}")
     if env.action_size != policy.action_dim:
         raise ValueError(f"env action_size {env.action_size} != generator action_dim {policy.action_dim}")
     if policy.matmul_dtype != cfg.matmul_dtype:  # the same params, another static compute precision
@@ -346,7 +383,7 @@ def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Pr
     n_envs = cfg.num_envs
     horizon = policy.horizon
     iters = cfg.iterations_per_interval(horizon)
-    warmup = cfg.initial_random_iterations
+    initial_rollouts = cfg.initial_rollout_iterations
 
     # ---- init -------------------------------------------------------------
     def init_one(key, hp: Hparams, gen_params) -> TrainState:
@@ -356,9 +393,18 @@ def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Pr
         params, opt, buffer, algo_state = algo.init(k_agent, hp, gen_params)
         env_state = jax.vmap(env.reset)(jax.random.split(k_env, n_envs))
         i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
-        return TrainState(params=params, opt=opt, buffer=buffer, env_state=env_state, key=k_run,
-                          iteration=i32(0), env_steps=i32(0), updates=i32(0),
-                          nonfinite_iteration=i32(-1), algo_state=algo_state)
+        return TrainState(
+            params=params,
+            opt=opt,
+            buffer=buffer,
+            env_state=env_state,
+            key=k_run,
+            iteration=i32(0),
+            env_steps=i32(0),
+            updates=i32(0),
+            nonfinite_iteration=i32(-1),
+            algo_state=algo_state,
+        )
 
     init_jit = jax.jit(jax.vmap(init_one, in_axes=(0, 0, None)))
 
@@ -369,13 +415,15 @@ def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Pr
     evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon)
     train_interval = _interval_program(cfg, env, policy, algo, progress_ticks)
     return Programs(
-        algorithm=algo, iterations_per_interval=iters, warmup_iterations=warmup,
-        env_steps_per_iteration=n_envs * horizon, init=init,
+        algorithm=algo,
+        iterations_per_interval=iters,
+        initial_rollout_iterations=initial_rollouts,
+        env_steps_per_iteration=n_envs * horizon,
+        init=init,
         train_interval=jax.jit(train_interval, donate_argnums=(0,)),
         evaluate=evaluate,
         evaluate_base=evaluate_base,
-        diagnose=None if algo.diagnostics is None else
-        jax.jit(jax.vmap(algo.diagnostics, in_axes=(0, 0, None))),
+        diagnose=None if algo.diagnostics is None else jax.jit(jax.vmap(algo.diagnostics, in_axes=(0, 0, None))),
     )
 
 
@@ -388,8 +436,9 @@ _PROGRAMS: dict = {}
 def program_key(cfg: TrainConfig) -> TrainConfig:
     """The part of cfg that determines the compiled programs."""
     floats = {k: 0.0 for k in cfg.float_hparams()}
-    return dataclasses.replace(cfg, out=None, resume=False, checkpoints=True, seed=0, seeds=1, sweep=(),
-                               steps=1, eval_seed=0, **floats)
+    return dataclasses.replace(
+        cfg, out=None, resume=False, checkpoints=True, seed=0, seeds=1, sweep=(), steps=1, eval_seed=0, **floats
+    )
 
 
 def cached_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Programs:
@@ -425,5 +474,3 @@ def num_agents(states: TrainState) -> int:
 def slice_agent(tree, i: int):
     """The i-th agent's slice of a stacked pytree."""
     return jax.tree.map(lambda x: x[i], tree)
-
-

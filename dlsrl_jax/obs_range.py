@@ -62,15 +62,17 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", required=True, choices=checkpoint.ENV_NAMES, help="task whose policies get the range")
-    p.add_argument("--data", required=True, help="demonstrations .npz (collected with the policy's recipe "
-                   "when missing)")
+    p.add_argument(
+        "--data", required=True, help="demonstrations .npz (collected with the policy's recipe when missing)"
+    )
     p.add_argument("--root", default=None, help="policies folder (default: the shipped dlsrl_jax/policies)")
     args = p.parse_args(argv)
     for kind in ("diffusion", "flow"):
         directory = checkpoint.policy_dir(args.env, kind, args.root)
         recipe = checkpoint.read_metadata(directory)["metadata"]["recipe"]
-        demos = data_lib.load_or_collect(args.env, recipe["episodes"], recipe["quality"], recipe["data_seed"],
-                                         args.data)
+        demos = data_lib.load_or_collect(
+            args.env, recipe["episodes"], recipe["quality"], recipe["data_seed"], args.data
+        )
         meta = json.loads(demos["metadata"])
         source = {k: meta[k] for k in ("env", "quality", "episodes", "seed", "versions")}
         source["steps"] = int(len(demos["observations"]))

@@ -5,7 +5,7 @@ float32 result (`preferred_element_type`), so on a GPU the matmul runs on the
 bf16 tensor cores while everything around it stays float32: parameters, biases,
 layer norms, softmax, the residual stream and the outputs. Where it applies:
 the generator Transformer's block Dense layers (transformer.py says which stay
-float32 and why) and every Dense of the agents' MLPs (agent.MLP). "float32" is
+float32 and why) and every Dense of the agents' MLPs (algos/common.py MLP). "float32" is
 today's computation, unchanged bit for bit (these helpers then do exactly what
 the code did before the switch existed).
 
@@ -54,5 +54,8 @@ def flax_dense_kwargs(matmul_dtype: str) -> dict:
     """
     if check_matmul_dtype(matmul_dtype) == "float32":
         return {}
-    return dict(dtype=_COMPUTE[matmul_dtype], promote_dtype=_promote_operands_only,
-                dot_general=functools.partial(jax.lax.dot_general, preferred_element_type=jnp.float32))
+    return dict(
+        dtype=_COMPUTE[matmul_dtype],
+        promote_dtype=_promote_operands_only,
+        dot_general=functools.partial(jax.lax.dot_general, preferred_element_type=jnp.float32),
+    )

@@ -53,8 +53,13 @@ DEFAULT_DATA_DIR = REPO_ROOT / "data"
 # ----------------------------------------------------------------------------
 
 
-def build_chunks(observations: np.ndarray, actions: np.ndarray, episode_ends: np.ndarray,
-                 horizon: int, episode_mask: np.ndarray | None = None):
+def build_chunks(
+    observations: np.ndarray,
+    actions: np.ndarray,
+    episode_ends: np.ndarray,
+    horizon: int,
+    episode_mask: np.ndarray | None = None,
+):
     """(o_t, a_{t:t+H}) pairs for every step t of every (kept) episode.
 
     Chunks never cross an episode boundary: past the episode's last action
@@ -64,12 +69,18 @@ def build_chunks(observations: np.ndarray, actions: np.ndarray, episode_ends: np
     observations = np.asarray(observations, np.float32)
     actions = np.asarray(actions, np.float32)
     episode_ends = np.asarray(episode_ends, np.int64)
-    if len(episode_ends) == 0 or episode_ends[-1] != len(actions) or len(observations) != len(
-            actions) or np.any(np.diff(episode_ends) <= 0) or episode_ends[0] <= 0:
+    if (
+        len(episode_ends) == 0
+        or episode_ends[-1] != len(actions)
+        or len(observations) != len(actions)
+        or np.any(np.diff(episode_ends) <= 0)
+        or episode_ends[0] <= 0
+    ):
         raise ValueError(
             "Demonstrations are inconsistent: need observations and actions of equal length T "
             "and strictly increasing episode_ends ending at T; got "
-            f"{observations.shape}, {actions.shape}, episode_ends[-3:]={episode_ends[-3:]}.")
+            f"{observations.shape}, {actions.shape}, episode_ends[-3:]={episode_ends[-3:]}."
+        )
     starts = np.concatenate([[0], episode_ends[:-1]])
     if episode_mask is None:
         episode_mask = np.ones(len(episode_ends), bool)
@@ -90,15 +101,13 @@ def build_chunks(observations: np.ndarray, actions: np.ndarray, episode_ends: np
 def finite_episodes(demos: dict) -> np.ndarray:
     """(E,) bool: episodes whose observations and actions are all finite."""
     ends = np.asarray(demos["episode_ends"], np.int64)
-    row_ok = (np.isfinite(demos["observations"]).all(axis=1)
-              & np.isfinite(demos["actions"]).all(axis=1))
+    row_ok = np.isfinite(demos["observations"]).all(axis=1) & np.isfinite(demos["actions"]).all(axis=1)
     bad_prefix = np.concatenate([[0], np.cumsum(~row_ok)])
     starts = np.concatenate([[0], ends[:-1]])
     return bad_prefix[ends] - bad_prefix[starts] == 0
 
 
-def default_data_path(env_name: str, recipe: PretrainRecipe,
-                      data_dir: pathlib.Path = DEFAULT_DATA_DIR) -> pathlib.Path:
+def default_data_path(env_name: str, recipe: PretrainRecipe, data_dir: pathlib.Path = DEFAULT_DATA_DIR) -> pathlib.Path:
     return data_dir / f"{env_name}_{recipe.quality}_{recipe.episodes}ep_seed{recipe.data_seed}.npz"
 
 
@@ -106,8 +115,7 @@ def load_demonstrations(env_name: str, recipe: PretrainRecipe, path: pathlib.Pat
     """The demonstrations dict of dlsrl_jax.data, collected first if `path` is missing."""
     from dlsrl_jax import data  # imported late: it pulls in the MJX envs
 
-    return data.load_or_collect(env_name, recipe.episodes, recipe.quality, recipe.data_seed,
-                                str(path))
+    return data.load_or_collect(env_name, recipe.episodes, recipe.quality, recipe.data_seed, str(path))
 
 
 def file_sha256(path: pathlib.Path) -> str:
@@ -135,10 +143,15 @@ def make_optimizer(recipe: PretrainRecipe) -> optax.GradientTransformation:
     """AdamW with linear warm-up to lr, then cosine decay to lr * final_lr_ratio."""
     warmup = min(recipe.warmup_steps, max(recipe.steps - 1, 0))
     schedule = optax.warmup_cosine_decay_schedule(
-        init_value=0.0, peak_value=recipe.lr, warmup_steps=warmup,
-        decay_steps=max(recipe.steps, warmup + 1), end_value=recipe.lr * recipe.final_lr_ratio)
-    return optax.chain(optax.clip_by_global_norm(recipe.grad_clip),
-                       optax.adamw(schedule, weight_decay=recipe.weight_decay))
+        init_value=0.0,
+        peak_value=recipe.lr,
+        warmup_steps=warmup,
+        decay_steps=max(recipe.steps, warmup + 1),
+        end_value=recipe.lr * recipe.final_lr_ratio,
+    )
+    return optax.chain(
+        optax.clip_by_global_norm(recipe.grad_clip), optax.adamw(schedule, weight_decay=recipe.weight_decay)
+    )
 
 
 def make_train_fns(policy: FrozenPolicy, recipe: PretrainRecipe, steps_per_call: int):
@@ -158,35 +171,42 @@ def make_train_fns(policy: FrozenPolicy, recipe: PretrainRecipe, steps_per_call:
     def one_step(state: TrainState, obs_n, chunks_n):
         key, k_idx, k_loss = jax.random.split(state.key, 3)
         idx = jax.random.randint(k_idx, (batch_size,), 0, obs_n.shape[0])
-        loss, grads = jax.value_and_grad(policy.loss)(state.net_params, obs_n[idx],
-                                                      chunks_n[idx], k_loss)
+        loss, grads = jax.value_and_grad(policy.loss)(state.net_params, obs_n[idx], chunks_n[idx], k_loss)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net_params)
         net = optax.apply_updates(state.net_params, updates)
         # EMA with warm-up: decay min(ema, (1 + n) / (10 + n)).
         n = state.step.astype(jnp.float32)
         decay = jnp.minimum(recipe.ema_decay, (1.0 + n) / (10.0 + n))
-        ema = jax.tree_util.tree_map(lambda e, p: decay * e + (1.0 - decay) * p,
-                                     state.ema_params, net)
+        ema = jax.tree_util.tree_map(lambda e, p: decay * e + (1.0 - decay) * p, state.ema_params, net)
         return TrainState(net, ema, opt_state, state.step + 1, key), loss
 
     @jax.jit
     def train_many(state, obs_n, chunks_n):
-        return jax.lax.scan(lambda s, _: one_step(s, obs_n, chunks_n), state, None,
-                            length=steps_per_call)
+        return jax.lax.scan(lambda s, _: one_step(s, obs_n, chunks_n), state, None, length=steps_per_call)
 
     return init_state, train_many
 
 
 def bf16_round(tree):
     """Round float32 params through bfloat16: what a checkpoint stores."""
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.bfloat16).astype(jnp.float32),
-                                  tree)
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.bfloat16).astype(jnp.float32), tree)
 
 
-def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
-                 recipe: PretrainRecipe, key: chex.PRNGKey, *, steps_per_call: int = 100,
-                 on_checkpoint=None, save_every: int = 0, on_probe=None,
-                 probe_steps=(), progress: bool = True, start=None):
+def train_policy(
+    policy: FrozenPolicy,
+    obs: np.ndarray,
+    chunks: np.ndarray,
+    recipe: PretrainRecipe,
+    key: chex.PRNGKey,
+    *,
+    steps_per_call: int = 100,
+    on_checkpoint=None,
+    save_every: int = 0,
+    on_probe=None,
+    probe_steps=(),
+    progress: bool = True,
+    start=None,
+):
     """Behaviour-clone `policy` on (obs, chunks) (raw env units). Returns (policy, losses).
 
     The returned policy holds the EMA weights and the normaliser fitted on
@@ -211,8 +231,10 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
     losses = [np.asarray(losses, np.float32)] if len(losses) else []
     done_calls = int(state.step) // steps_per_call
     if int(state.step) % steps_per_call or int(state.step) > num_calls * steps_per_call:
-        raise ValueError(f"cannot continue from step {int(state.step)} in calls of {steps_per_call} "
-                         f"steps up to {recipe.steps}: resume with the --steps-per-call it was saved with")
+        raise ValueError(
+            f"cannot continue from step {int(state.step)} in calls of {steps_per_call} "
+            f"steps up to {recipe.steps}: resume with the --steps-per-call it was saved with"
+        )
 
     def current_policy(s):
         return dataclasses.replace(policy, params={"net": s.ema_params, "normalizer": stats})
@@ -227,8 +249,13 @@ def train_policy(policy: FrozenPolicy, obs: np.ndarray, chunks: np.ndarray,
         if on_checkpoint is not None:
             on_checkpoint(current_policy(s), int(s.step), s, losses_so_far())
 
-    bar = tqdm(range(done_calls, num_calls), desc=f"pretrain {policy.kind}",
-               unit="x%d steps" % steps_per_call, disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        range(done_calls, num_calls),
+        desc=f"pretrain {policy.kind}",
+        unit=f"x{steps_per_call} steps",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     try:
         for call in bar:
             state, loss_chunk = train_many(state, obs_n, chunks_n)
@@ -301,14 +328,16 @@ def make_evaluator(policy: FrozenPolicy, env, batch_size: int, peaks=None, noise
             return carry, None
 
         (_, _, success, length, peak), _ = jax.lax.scan(
-            chunk_step, (state, done, success, length, peak), jax.random.split(k_noise, num_chunks))
+            chunk_step, (state, done, success, length, peak), jax.random.split(k_noise, num_chunks)
+        )
         return success, length, peak
 
     return evaluate
 
 
-def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
-                      batch_size: int = 200, progress: bool = True, noise=None):
+def episode_evaluator(
+    policy: FrozenPolicy, env_name: str, num_episodes: int, batch_size: int = 200, progress: bool = True, noise=None
+):
     """fn(params, seed, noise_scale=1) -> {success_rate, mean_episode_length, ...} over `num_episodes`.
 
     Compiled once (params are an argument), so probes during training and the
@@ -320,8 +349,9 @@ def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
         raise ValueError(f"num_episodes={num_episodes} must be >= 1.")
     env = envs.make(env_name)
     if env.observation_size != policy.obs_dim:
-        raise ValueError(f"{env_name} observations have {env.observation_size} dims; the policy "
-                         f"expects {policy.obs_dim}.")
+        raise ValueError(
+            f"{env_name} observations have {env.observation_size} dims; the policy expects {policy.obs_dim}."
+        )
     batch_size = max(1, min(batch_size, num_episodes))
     num_batches = math.ceil(num_episodes / batch_size)
     evaluate = make_evaluator(policy, env, batch_size, noise=noise)
@@ -330,18 +360,20 @@ def episode_evaluator(policy: FrozenPolicy, env_name: str, num_episodes: int,
         keys = jax.random.split(jax.random.PRNGKey(seed), num_batches)
         successes, lengths = [], []
         t0 = time.time()
-        for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True,
-                      leave=False):
+        for k in tqdm(keys, desc=f"eval {env_name}", disable=not progress, dynamic_ncols=True, leave=False):
             success, length, _ = evaluate(params, k, noise_scale)
             successes.append(np.asarray(success))
             lengths.append(np.asarray(length))
         success = np.concatenate(successes)[:num_episodes]
         length = np.concatenate(lengths)[:num_episodes]
-        return {"episodes": int(num_episodes), "seed": int(seed),
-                "success_rate": float(success.mean()),
-                "mean_episode_length": float(length.mean()),
-                "max_episode_steps": int(env.max_episode_steps),
-                "eval_seconds": round(time.time() - t0, 1)}
+        return {
+            "episodes": int(num_episodes),
+            "seed": int(seed),
+            "success_rate": float(success.mean()),
+            "mean_episode_length": float(length.mean()),
+            "max_episode_steps": int(env.max_episode_steps),
+            "eval_seconds": round(time.time() - t0, 1),
+        }
 
     return run
 
@@ -383,43 +415,69 @@ def _training_pairs(env_name: str, recipe: PretrainRecipe, data_path: pathlib.Pa
     demos = load_demonstrations(env_name, recipe, data_path)
     finite = finite_episodes(demos)
     if not finite.all():
-        print(f"warning: {env_name} demonstrations {data_path}: dropping {int((~finite).sum())} "
-              f"episode(s) with NaN/inf (indices {np.flatnonzero(~finite)[:10].tolist()}): a "
-              "physics blow-up in the data; report it to the envs owner.", flush=True)
+        print(
+            f"warning: {env_name} demonstrations {data_path}: dropping {int((~finite).sum())} "
+            f"episode(s) with NaN/inf (indices {np.flatnonzero(~finite)[:10].tolist()}): a "
+            "physics blow-up in the data; report it to the envs owner.",
+            flush=True,
+        )
     keep = finite & np.asarray(demos["episode_success"], bool) if recipe.successful_only else finite
-    obs, chunks = build_chunks(demos["observations"], demos["actions"], demos["episode_ends"],
-                               horizon, keep)
+    obs, chunks = build_chunks(demos["observations"], demos["actions"], demos["episode_ends"], horizon, keep)
     return demos, finite, obs, chunks
 
 
-def _provenance(env_name: str, kind: str, recipe: PretrainRecipe, data_path: pathlib.Path, demos,
-                finite: np.ndarray, training_pairs: int, command: str, max_train_seconds: float) -> dict:
+def _provenance(
+    env_name: str,
+    kind: str,
+    recipe: PretrainRecipe,
+    data_path: pathlib.Path,
+    demos,
+    finite: np.ndarray,
+    training_pairs: int,
+    command: str,
+    max_train_seconds: float,
+) -> dict:
     """What a shipped policy's metadata says about how it was made (recipe, data, versions)."""
     data_meta = demos.get("metadata", "{}")
     data_meta = json.loads(str(data_meta)) if isinstance(data_meta, (str, np.ndarray)) else data_meta
     return {
-        "env": env_name, "generator": kind, "recipe": recipe.to_dict(),
-        "data": {"path": str(data_path), "sha256": file_sha256(data_path),
-                 "episodes": int(len(demos["episode_ends"])),
-                 "successful_episodes": int(np.sum(demos["episode_success"])),
-                 "dropped_nonfinite_episodes": np.flatnonzero(~finite).tolist(),
-                 "training_pairs": int(training_pairs), "metadata": data_meta},
+        "env": env_name,
+        "generator": kind,
+        "recipe": recipe.to_dict(),
+        "data": {
+            "path": str(data_path),
+            "sha256": file_sha256(data_path),
+            "episodes": int(len(demos["episode_ends"])),
+            "successful_episodes": int(np.sum(demos["episode_success"])),
+            "dropped_nonfinite_episodes": np.flatnonzero(~finite).tolist(),
+            "training_pairs": int(training_pairs),
+            "metadata": data_meta,
+        },
         "versions": {**provenance.package_versions(), "backend": jax.default_backend()},
         "command": command,
         "max_train_seconds": max_train_seconds,
     }
 
 
-def _final_metadata(provenance: dict, chosen_steps: int, probes: list[dict], train_seconds: float,
-                    losses: np.ndarray, evaluation: dict) -> dict:
+def _final_metadata(
+    provenance: dict, chosen_steps: int, probes: list[dict], train_seconds: float, losses: np.ndarray, evaluation: dict
+) -> dict:
     """The complete checkpoint's metadata: provenance, probes, training summary, evaluation."""
     window = max(1, min(500, len(losses) // 10))
-    return dict(provenance, complete=True, steps_done=int(chosen_steps), probes=probes,
-                train={"seconds": round(train_seconds, 1), "steps_trained": int(len(losses)),
-                       "steps_of_kept_policy": int(chosen_steps),
-                       "loss_first": float(losses[:window].mean()),
-                       "loss_last": float(losses[-window:].mean())},
-                eval=evaluation)
+    return dict(
+        provenance,
+        complete=True,
+        steps_done=int(chosen_steps),
+        probes=probes,
+        train={
+            "seconds": round(train_seconds, 1),
+            "steps_trained": int(len(losses)),
+            "steps_of_kept_policy": int(chosen_steps),
+            "loss_first": float(losses[:window].mean()),
+            "loss_last": float(losses[-window:].mean()),
+        },
+        eval=evaluation,
+    )
 
 
 def default_resume_dir(env_name: str, kind: str) -> pathlib.Path:
@@ -443,39 +501,59 @@ class _Progress:
     def add(self, result: dict, frozen_p: FrozenPolicy) -> None:
         self.probes.append(result)
         if self.best is None or band_distance(result["success_rate"], self.band) < band_distance(
-                self.best[0]["success_rate"], self.band):
+            self.best[0]["success_rate"], self.band
+        ):
             self.best = (result, frozen_p)
 
 
-def _save_resume(path: pathlib.Path, identity: dict, state: TrainState, losses: np.ndarray,
-                 progress: _Progress, steps: int, fallback_params) -> None:
+def _save_resume(
+    path: pathlib.Path,
+    identity: dict,
+    state: TrainState,
+    losses: np.ndarray,
+    progress: _Progress,
+    steps: int,
+    fallback_params,
+) -> None:
     padded = np.full((steps,), np.nan, np.float32)
-    padded[:len(losses)] = losses
+    padded[: len(losses)] = losses
     best_params = progress.best[1].params if progress.best else fallback_params
-    io_lib.save_replacing(path, {"train": state, "losses": padded, "best_params": best_params}, {
-        "identity": identity, "steps_done": int(state.step), "losses": int(len(losses)),
-        "probes": progress.probes, "best": progress.best[0] if progress.best else None,
-        "train_seconds": progress.train_seconds})
+    io_lib.save_replacing(
+        path,
+        {"train": state, "losses": padded, "best_params": best_params},
+        {
+            "identity": identity,
+            "steps_done": int(state.step),
+            "losses": int(len(losses)),
+            "probes": progress.probes,
+            "best": progress.best[0] if progress.best else None,
+            "train_seconds": progress.train_seconds,
+        },
+    )
 
 
-def _load_resume(path: pathlib.Path, identity: dict, like_state: TrainState, policy: FrozenPolicy,
-                 steps: int, progress: _Progress):
+def _load_resume(
+    path: pathlib.Path, identity: dict, like_state: TrainState, policy: FrozenPolicy, steps: int, progress: _Progress
+):
     """(TrainState, losses) of the run saved at `path`; fills `progress`. Refuses other settings."""
     like = {"train": like_state, "losses": np.zeros((steps,), np.float32), "best_params": policy.params}
     tree, meta = io_lib.restore(path, like)
     identity = json.loads(json.dumps(identity))  # as the saved JSON reads back (tuples become lists)
     if meta["identity"] != identity:
         diff = sorted(k for k in identity if meta["identity"].get(k) != identity[k])
-        raise ValueError(f"{path} was saved by a pretraining run of other settings ({', '.join(diff)} "
-                         "differ): resume it with the same recipe and data, or start afresh without --resume")
+        raise ValueError(
+            f"{path} was saved by a pretraining run of other settings ({', '.join(diff)} "
+            "differ): resume it with the same recipe and data, or start afresh without --resume"
+        )
     progress.probes, progress.seconds_before = meta["probes"], float(meta["train_seconds"])
     if meta["best"] is not None:
         progress.best = (meta["best"], dataclasses.replace(policy, params=tree["best_params"]))
-    return tree["train"], np.asarray(tree["losses"])[:meta["losses"]]
+    return tree["train"], np.asarray(tree["losses"])[: meta["losses"]]
 
 
-def _resume_point(latest: pathlib.Path, identity: dict, like: TrainState, policy: FrozenPolicy,
-                  steps: int, run: _Progress, label: str):
+def _resume_point(
+    latest: pathlib.Path, identity: dict, like: TrainState, policy: FrozenPolicy, steps: int, run: _Progress, label: str
+):
     """`start` for train_policy: the state saved at `latest`, or None (a fresh run) if none is."""
     if not io_lib.checkpoint_exists(latest):
         print(f"{label} no saved state at {latest}: starting afresh", flush=True)
@@ -485,8 +563,16 @@ def _resume_point(latest: pathlib.Path, identity: dict, like: TrainState, policy
     return start
 
 
-def _keep_and_save(trained: FrozenPolicy, losses: np.ndarray, recipe: PretrainRecipe, run: _Progress,
-                   probe, evaluate, provenance: dict, out_dir: pathlib.Path) -> dict:
+def _keep_and_save(
+    trained: FrozenPolicy,
+    losses: np.ndarray,
+    recipe: PretrainRecipe,
+    run: _Progress,
+    probe,
+    evaluate,
+    provenance: dict,
+    out_dir: pathlib.Path,
+) -> dict:
     """Evaluate the policy to ship (the probed one nearest the band, or the last), save it with its
     complete metadata, and return that metadata."""
     steps_trained = len(losses)
@@ -503,12 +589,23 @@ def _keep_and_save(trained: FrozenPolicy, losses: np.ndarray, recipe: PretrainRe
     return meta
 
 
-def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: pathlib.Path,
-                 data_path: pathlib.Path, eval_batch: int = 200, save_every: int = 5000,
-                 steps_per_call: int = 100, arch: dict | None = None,
-                 progress: bool = True, command: str = "",
-                 max_train_seconds: float = 0.0, resume_dir: pathlib.Path | None = None,
-                 resume: bool = False) -> dict:
+def pretrain_one(
+    env_name: str,
+    kind: str,
+    recipe: PretrainRecipe,
+    *,
+    out_root: pathlib.Path,
+    data_path: pathlib.Path,
+    eval_batch: int = 200,
+    save_every: int = 5000,
+    steps_per_call: int = 100,
+    arch: dict | None = None,
+    progress: bool = True,
+    command: str = "",
+    max_train_seconds: float = 0.0,
+    resume_dir: pathlib.Path | None = None,
+    resume: bool = False,
+) -> dict:
     """Train, evaluate and save one base policy; returns its metadata.
 
     max_train_seconds > 0 ends training at the first probe after that much wall
@@ -522,14 +619,18 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
     arch = dict(arch or {})
     demos, finite, obs, chunks = _training_pairs(env_name, recipe, data_path, arch.get("horizon", 4))
     key_init, key_train = jax.random.split(jax.random.PRNGKey(recipe.seed))
-    policy = init_policy(key_init, obs.shape[1], chunks.shape[-1], kind,
-                         num_train_steps=recipe.num_train_steps, **arch)
+    policy = init_policy(key_init, obs.shape[1], chunks.shape[-1], kind, num_train_steps=recipe.num_train_steps, **arch)
     out_dir = policy_dir(env_name, kind, out_root)
-    provenance = _provenance(env_name, kind, recipe, data_path, demos, finite, len(obs), command,
-                             max_train_seconds)
+    provenance = _provenance(env_name, kind, recipe, data_path, demos, finite, len(obs), command, max_train_seconds)
     latest = pathlib.Path(resume_dir or default_resume_dir(env_name, kind)) / "latest"
-    identity = {"env": env_name, "generator": kind, "recipe": recipe.to_dict(), "arch": arch,
-                "data_sha256": provenance["data"]["sha256"], "steps_per_call": steps_per_call}
+    identity = {
+        "env": env_name,
+        "generator": kind,
+        "recipe": recipe.to_dict(),
+        "arch": arch,
+        "data_sha256": provenance["data"]["sha256"],
+        "steps_per_call": steps_per_call,
+    }
     band = tuple(recipe.target_success)
     run = _Progress(band)
     start = None
@@ -552,26 +653,41 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
         result = evaluate(frozen_p.params, recipe.eval_seed + 1)
         result["steps"] = int(steps_done)
         run.add(result, frozen_p)
-        tqdm.write(f"[{env_name} {kind}] probe at {steps_done} steps: success "
-                   f"{result['success_rate']:.3f} (target band {band})")
+        tqdm.write(
+            f"[{env_name} {kind}] probe at {steps_done} steps: success "
+            f"{result['success_rate']:.3f} (target band {band})"
+        )
         out_of_time = 0 < max_train_seconds < run.train_seconds
         if out_of_time:
             tqdm.write(f"[{env_name} {kind}] training time limit ({max_train_seconds:.0f} s) reached")
         return out_of_time or band[0] <= result["success_rate"] <= band[1]
 
     run.started = time.time()
-    trained, losses = train_policy(policy, obs, chunks, recipe, key_train,
-                                   steps_per_call=steps_per_call, on_checkpoint=save_partial,
-                                   save_every=save_every, on_probe=probe,
-                                   probe_steps=probe_schedule(recipe), progress=progress, start=start)
+    trained, losses = train_policy(
+        policy,
+        obs,
+        chunks,
+        recipe,
+        key_train,
+        steps_per_call=steps_per_call,
+        on_checkpoint=save_partial,
+        save_every=save_every,
+        on_probe=probe,
+        probe_steps=probe_schedule(recipe),
+        progress=progress,
+        start=start,
+    )
     run.stopped = time.time()
     meta = _keep_and_save(trained, losses, recipe, run, probe, evaluate, provenance, out_dir)
     evaluation = meta["eval"]
-    print(f"[{env_name} {kind}] kept the policy after {meta['steps_done']} steps: success "
-          f"{evaluation['success_rate']:.3f} over "
-          f"{evaluation['episodes']} episodes, mean length {evaluation['mean_episode_length']:.1f}"
-          f" / {evaluation['max_episode_steps']}; loss {meta['train']['loss_first']:.4f} -> "
-          f"{meta['train']['loss_last']:.4f}; saved {out_dir}", flush=True)
+    print(
+        f"[{env_name} {kind}] kept the policy after {meta['steps_done']} steps: success "
+        f"{evaluation['success_rate']:.3f} over "
+        f"{evaluation['episodes']} episodes, mean length {evaluation['mean_episode_length']:.1f}"
+        f" / {evaluation['max_episode_steps']}; loss {meta['train']['loss_first']:.4f} -> "
+        f"{meta['train']['loss_last']:.4f}; saved {out_dir}",
+        flush=True,
+    )
     return meta
 
 
@@ -582,11 +698,13 @@ def pretrain_one(env_name: str, kind: str, recipe: PretrainRecipe, *, out_root: 
 
 def _in_range(cast, lo, hi):
     """An argparse type: `cast` the text and require lo <= value <= hi."""
+
     def parse(s: str):
         v = cast(s)
         if not lo <= v <= hi:
             raise argparse.ArgumentTypeError(f"{v} is outside the allowed range [{lo}, {hi}]")
         return v
+
     return parse
 
 
@@ -600,59 +718,105 @@ def _float_in(lo: float, hi: float):
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
-        prog="python -m dlsrl_jax.pretrain",
-        description="Behaviour-clone, evaluate and save the frozen base policies.")
-    p.add_argument("--env", default="lift_mjx", choices=list(ENV_NAMES) + ["all"],
-                   help="task to pretrain on, or 'all' for the three tasks")
-    p.add_argument("--generator", default="diffusion", choices=list(KINDS) + ["all"],
-                   help="generator kind, or 'all' for both")
-    p.add_argument("--out", default=None,
-                   help="root directory of the checkpoints (<out>/<env>_<generator>/); "
-                        "default: the shipped dlsrl_jax/policies (runs/pretrain_smoke with "
-                        "--smoke, so a smoke run never overwrites shipped policies)")
-    p.add_argument("--data-dir", default=str(DEFAULT_DATA_DIR),
-                   help="where demonstration .npz files are read from / collected into")
-    p.add_argument("--smoke", action="store_true",
-                   help="tiny CPU budget (8 episodes, 200 steps, 8 eval episodes) to check the "
-                        "pipeline end to end; the policies are useless")
-    p.add_argument("--episodes", type=_positive_int(1, 100_000),
-                   help="number of demonstrations (default: per-task recipe)")
+        prog="python -m dlsrl_jax.pretrain", description="Behaviour-clone, evaluate and save the frozen base policies."
+    )
+    p.add_argument(
+        "--env",
+        default="lift_mjx",
+        choices=list(ENV_NAMES) + ["all"],
+        help="task to pretrain on, or 'all' for the three tasks",
+    )
+    p.add_argument(
+        "--generator", default="diffusion", choices=list(KINDS) + ["all"], help="generator kind, or 'all' for both"
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="root directory of the checkpoints (<out>/<env>_<generator>/); "
+        "default: the shipped dlsrl_jax/policies (runs/pretrain_smoke with "
+        "--smoke, so a smoke run never overwrites shipped policies)",
+    )
+    p.add_argument(
+        "--data-dir",
+        default=str(DEFAULT_DATA_DIR),
+        help="where demonstration .npz files are read from / collected into",
+    )
+    p.add_argument(
+        "--smoke",
+        action="store_true",
+        help="tiny CPU budget (8 episodes, 200 steps, 8 eval episodes) to check the "
+        "pipeline end to end; the policies are useless",
+    )
+    p.add_argument(
+        "--episodes", type=_positive_int(1, 100_000), help="number of demonstrations (default: per-task recipe)"
+    )
     p.add_argument("--quality", choices=["clean", "mh"], help="demonstration quality")
     p.add_argument("--steps", type=_positive_int(1, 10_000_000), help="gradient steps")
     p.add_argument("--batch-size", type=_positive_int(1, 65_536), help="minibatch size")
     p.add_argument("--lr", type=_float_in(1e-7, 1.0), help="peak learning rate")
     p.add_argument("--warmup-steps", type=_positive_int(0, 1_000_000), help="lr warm-up steps")
     p.add_argument("--ema-decay", type=_float_in(0.0, 0.99999), help="EMA decay")
-    p.add_argument("--num-train-steps", type=int, choices=[20, 100],
-                   help="DDPM steps T (diffusion)")
-    p.add_argument("--successful-only", action=argparse.BooleanOptionalAction, default=None,
-                   help="train on successful demonstrations only")
-    p.add_argument("--probe-every", type=_positive_int(0, 10_000_000),
-                   help="evaluate every N steps and stop once success is inside the target band "
-                        "(0: off; default: per-task recipe)")
-    p.add_argument("--probe-first", type=_positive_int(0, 10_000_000),
-                   help="first probe step, doubled up to --probe-every (0: regular probes only)")
-    p.add_argument("--target-success", type=_float_in(0.0, 1.0), nargs=2, metavar=("LO", "HI"),
-                   help="target band of the base policy's success rate (default: per-task recipe)")
-    p.add_argument("--eval-episodes", type=_positive_int(1, 100_000),
-                   help="seeded evaluation episodes (default 200)")
-    p.add_argument("--eval-batch", type=_positive_int(1, 16_384), default=200,
-                   help="episodes evaluated in parallel (lower on CPU)")
+    p.add_argument("--num-train-steps", type=int, choices=[20, 100], help="DDPM steps T (diffusion)")
+    p.add_argument(
+        "--successful-only",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="train on successful demonstrations only",
+    )
+    p.add_argument(
+        "--probe-every",
+        type=_positive_int(0, 10_000_000),
+        help="evaluate every N steps and stop once success is inside the target band "
+        "(0: off; default: per-task recipe)",
+    )
+    p.add_argument(
+        "--probe-first",
+        type=_positive_int(0, 10_000_000),
+        help="first probe step, doubled up to --probe-every (0: regular probes only)",
+    )
+    p.add_argument(
+        "--target-success",
+        type=_float_in(0.0, 1.0),
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="target band of the base policy's success rate (default: per-task recipe)",
+    )
+    p.add_argument("--eval-episodes", type=_positive_int(1, 100_000), help="seeded evaluation episodes (default 200)")
+    p.add_argument(
+        "--eval-batch", type=_positive_int(1, 16_384), default=200, help="episodes evaluated in parallel (lower on CPU)"
+    )
     p.add_argument("--seed", type=_positive_int(0, 2**31 - 1), help="training seed")
-    p.add_argument("--save-every", type=_positive_int(0, 10_000_000), default=5000,
-                   help="write an intermediate checkpoint every N steps (0: only at the end)")
-    p.add_argument("--steps-per-call", type=_positive_int(1, 100_000), default=100,
-                   help="gradient steps fused into one jitted call")
-    p.add_argument("--max-train-seconds", type=_float_in(0.0, 1e7), default=0.0,
-                   help="end training at the first probe after this wall time, keeping the probed "
-                        "policy nearest the band (0: no limit; for time-limited machines)")
-    p.add_argument("--resume", action="store_true",
-                   help="continue from the complete training state saved every --save-every steps "
-                        "(in --resume-dir), with the same numbers as an uninterrupted run; the same "
-                        "recipe, data and --steps-per-call are required")
-    p.add_argument("--resume-dir", default=None,
-                   help="where that state is kept (default: runs/pretrain_resume/<env>_<generator>; "
-                        "one (env, generator) only)")
+    p.add_argument(
+        "--save-every",
+        type=_positive_int(0, 10_000_000),
+        default=5000,
+        help="write an intermediate checkpoint every N steps (0: only at the end)",
+    )
+    p.add_argument(
+        "--steps-per-call",
+        type=_positive_int(1, 100_000),
+        default=100,
+        help="gradient steps fused into one jitted call",
+    )
+    p.add_argument(
+        "--max-train-seconds",
+        type=_float_in(0.0, 1e7),
+        default=0.0,
+        help="end training at the first probe after this wall time, keeping the probed "
+        "policy nearest the band (0: no limit; for time-limited machines)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue from the complete training state saved every --save-every steps "
+        "(in --resume-dir), with the same numbers as an uninterrupted run; the same "
+        "recipe, data and --steps-per-call are required",
+    )
+    p.add_argument(
+        "--resume-dir",
+        default=None,
+        help="where that state is kept (default: runs/pretrain_resume/<env>_<generator>; one (env, generator) only)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     args = p.parse_args(argv)
     if args.resume_dir is not None and "all" in (args.env, args.generator):
@@ -662,20 +826,29 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> list[dict]:
     args = parse_args(argv)
-    command = " ".join(["python -m dlsrl_jax.pretrain"] + list(sys.argv[1:] if argv is None
-                                                              else argv))
+    command = " ".join(["python -m dlsrl_jax.pretrain"] + list(sys.argv[1:] if argv is None else argv))
     envs_list = list(ENV_NAMES) if args.env == "all" else [args.env]
     kinds = list(KINDS) if args.generator == "all" else [args.generator]
-    flag_to_field = {"episodes": "episodes", "quality": "quality", "steps": "steps",
-                     "batch_size": "batch_size", "lr": "lr", "warmup_steps": "warmup_steps",
-                     "ema_decay": "ema_decay", "num_train_steps": "num_train_steps",
-                     "successful_only": "successful_only", "eval_episodes": "eval_episodes",
-                     "probe_every": "probe_every", "probe_first": "probe_first",
-                     "target_success": "target_success",
-                     "seed": "seed"}
+    flag_to_field = {
+        "episodes": "episodes",
+        "quality": "quality",
+        "steps": "steps",
+        "batch_size": "batch_size",
+        "lr": "lr",
+        "warmup_steps": "warmup_steps",
+        "ema_decay": "ema_decay",
+        "num_train_steps": "num_train_steps",
+        "successful_only": "successful_only",
+        "eval_episodes": "eval_episodes",
+        "probe_every": "probe_every",
+        "probe_first": "probe_first",
+        "target_success": "target_success",
+        "seed": "seed",
+    }
     overrides = dict(SMOKE_OVERRIDES) if args.smoke else {}
-    overrides.update({field: getattr(args, flag) for flag, field in flag_to_field.items()
-                      if getattr(args, flag) is not None})
+    overrides.update(
+        {field: getattr(args, flag) for flag, field in flag_to_field.items() if getattr(args, flag) is not None}
+    )
     if args.out is None:
         args.out = str(REPO_ROOT / "runs" / "pretrain_smoke") if args.smoke else str(POLICIES_DIR)
     print(f"JAX backend: {jax.default_backend()} ({jax.devices()[0].device_kind})", flush=True)
@@ -684,18 +857,29 @@ def main(argv=None) -> list[dict]:
         recipe = recipe_for(env_name, **overrides)
         data_path = default_data_path(env_name, recipe, pathlib.Path(args.data_dir))
         for kind in kinds:
-            results.append(pretrain_one(env_name, kind, recipe, out_root=pathlib.Path(args.out),
-                                        data_path=data_path, eval_batch=args.eval_batch,
-                                        save_every=args.save_every,
-                                        steps_per_call=args.steps_per_call,
-                                        progress=not args.no_progress, command=command,
-                                        max_train_seconds=args.max_train_seconds,
-                                        resume_dir=args.resume_dir and pathlib.Path(args.resume_dir),
-                                        resume=args.resume))
+            results.append(
+                pretrain_one(
+                    env_name,
+                    kind,
+                    recipe,
+                    out_root=pathlib.Path(args.out),
+                    data_path=data_path,
+                    eval_batch=args.eval_batch,
+                    save_every=args.save_every,
+                    steps_per_call=args.steps_per_call,
+                    progress=not args.no_progress,
+                    command=command,
+                    max_train_seconds=args.max_train_seconds,
+                    resume_dir=args.resume_dir and pathlib.Path(args.resume_dir),
+                    resume=args.resume,
+                )
+            )
     print("\nenv          generator   success  mean_len  loss_last")
     for m in results:
-        print(f"{m['env']:<12} {m['generator']:<10} {m['eval']['success_rate']:>7.3f} "
-              f"{m['eval']['mean_episode_length']:>9.1f} {m['train']['loss_last']:>10.4f}")
+        print(
+            f"{m['env']:<12} {m['generator']:<10} {m['eval']['success_rate']:>7.3f} "
+            f"{m['eval']['mean_episode_length']:>9.1f} {m['train']['loss_last']:>10.4f}"
+        )
     return results
 
 

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import Callable
+from collections.abc import Callable
 
-import jax
 from tqdm.auto import tqdm
 
 from dlsrl_jax import loop as loop_lib
@@ -24,6 +23,7 @@ from dlsrl_jax.compile_cache import compile_cache_use, describe_cache_since
 # Host callbacks per training interval when a run shows its progress: the bar moves
 # about every 1/20 of an interval (every ~1,000 env steps per agent at the cpu preset).
 PROGRESS_TICKS = 20
+
 
 class RunProgress:
     """The phase lines and the env-step bar of one run (a stack of agents).
@@ -51,12 +51,13 @@ class RunProgress:
 
     def start_training(self, total: int, done: int, steps_per_iteration: int, label: str) -> None:
         """The bar over `total` env steps per agent, `done` of them already; ticks go to it."""
-        self.bar = tqdm(total=total, initial=done, unit="step", disable=not self.shown,
-                        dynamic_ncols=True, desc=label)
+        self.bar = tqdm(total=total, initial=done, unit="step", disable=not self.shown, dynamic_ncols=True, desc=label)
         self._report(done)
         if total > done:
-            self.say("training: the first interval compiles the training program (minutes on a CPU); "
-                     f"the bar moves every ~1/{PROGRESS_TICKS} interval, each interval ends with an evaluation")
+            self.say(
+                "training: the first interval compiles the training program (minutes on a CPU); "
+                f"the bar moves every ~1/{PROGRESS_TICKS} interval, each interval ends with an evaluation"
+            )
         loop_lib.set_progress_listener(lambda it: self._report(it * steps_per_iteration))
 
     def _report(self, steps: int) -> None:

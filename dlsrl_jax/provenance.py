@@ -39,9 +39,11 @@ def package_versions(packages: tuple[str, ...] = PACKAGES) -> dict[str, str]:
 
 def version_changes(before: dict[str, str], now: dict[str, str]) -> list[str]:
     """'name a -> b' for every entry (package, cpu, ...) that differs between two records."""
-    return [f"{name} {before.get(name, NOT_INSTALLED)} -> {now.get(name, NOT_INSTALLED)}"
-            for name in sorted(set(before) | set(now))
-            if before.get(name, NOT_INSTALLED) != now.get(name, NOT_INSTALLED)]
+    return [
+        f"{name} {before.get(name, NOT_INSTALLED)} -> {now.get(name, NOT_INSTALLED)}"
+        for name in sorted(set(before) | set(now))
+        if before.get(name, NOT_INSTALLED) != now.get(name, NOT_INSTALLED)
+    ]
 
 
 def host_cpu(cpuinfo: str | None = None) -> dict[str, str]:
@@ -55,8 +57,10 @@ def host_cpu(cpuinfo: str | None = None) -> dict[str, str]:
     if "flags" not in fields:
         return {"cpu": platform.processor() or platform.machine(), "cpu_features": "unknown"}
     flags = set(fields["flags"].split())
-    return {"cpu": fields.get("model name", platform.machine()),
-            "cpu_features": " ".join(f for f in CPU_FEATURES if f in flags)}
+    return {
+        "cpu": fields.get("model name", platform.machine()),
+        "cpu_features": " ".join(f for f in CPU_FEATURES if f in flags),
+    }
 
 
 def record() -> dict[str, str]:

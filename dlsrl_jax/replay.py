@@ -38,8 +38,7 @@ def round_capacity(capacity: int, rows_per_write: int) -> int:
 
 def init_buffer(capacity: int, example_row: dict) -> ReplayBuffer:
     """Empty buffer whose rows look like `example_row` (a dict of unbatched arrays)."""
-    data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype),
-                        example_row)
+    data = jax.tree.map(lambda x: jnp.zeros((capacity,) + jnp.shape(x), jnp.asarray(x).dtype), example_row)
     return ReplayBuffer(data=data, insert_pos=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
 
 
@@ -57,9 +56,9 @@ def add_rows(buffer: ReplayBuffer, rows: dict) -> ReplayBuffer:
         return jax.lax.dynamic_update_slice(store, new.astype(store.dtype), start)
 
     data = jax.tree.map(write, buffer.data, rows)
-    return ReplayBuffer(data=data,
-                        insert_pos=(buffer.insert_pos + n) % capacity,
-                        size=jnp.minimum(buffer.size + n, capacity))
+    return ReplayBuffer(
+        data=data, insert_pos=(buffer.insert_pos + n) % capacity, size=jnp.minimum(buffer.size + n, capacity)
+    )
 
 
 def sample_rows(buffer: ReplayBuffer, key: chex.PRNGKey, batch_size: int) -> dict:

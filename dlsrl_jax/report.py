@@ -59,8 +59,7 @@ def aggregate(runs: list[list[dict]], key: str = "success_rate") -> tuple[np.nda
     return steps, success.mean(axis=0), success.std(axis=0)
 
 
-def plot_sweep(groups: dict[str, list[list[dict]]], path: str | pathlib.Path,
-               title: str = "") -> pathlib.Path:
+def plot_sweep(groups: dict[str, list[list[dict]]], path: str | pathlib.Path, title: str = "") -> pathlib.Path:
     """Aggregate plot: one mean +- std curve per setting (label -> runs over seeds)."""
     path = pathlib.Path(path)
     fig, ax = plt.subplots(figsize=(7, 4.5))
@@ -70,7 +69,7 @@ def plot_sweep(groups: dict[str, list[list[dict]]], path: str | pathlib.Path,
         if not runs:
             continue
         steps, mean, std = aggregate(runs)
-        line, = ax.plot(steps, 100 * mean, label=f"{label} (n={len(runs)})")
+        (line,) = ax.plot(steps, 100 * mean, label=f"{label} (n={len(runs)})")
         ax.fill_between(steps, 100 * (mean - std), 100 * (mean + std), color=line.get_color(), alpha=0.2)
         bases.extend(base_success(r) for r in runs)
     if bases:
@@ -98,10 +97,12 @@ def plot_experiment(panels: list[dict], path: str | pathlib.Path, title: str = "
     for ax, panel in zip(axes[0], panels):
         for c in panel["curves"]:
             steps = np.asarray(c["steps"], np.float64)
-            line, = ax.plot(steps, 100 * np.asarray(c["mean"]), marker="o", ms=3,
-                            label=f"{c['label']} (n={c['seeds']})")
-            ax.fill_between(steps, 100 * np.asarray(c["low"]), 100 * np.asarray(c["high"]),
-                            color=line.get_color(), alpha=0.2)
+            (line,) = ax.plot(
+                steps, 100 * np.asarray(c["mean"]), marker="o", ms=3, label=f"{c['label']} (n={c['seeds']})"
+            )
+            ax.fill_between(
+                steps, 100 * np.asarray(c["low"]), 100 * np.asarray(c["high"]), color=line.get_color(), alpha=0.2
+            )
         if panel["base"] is not None:
             ax.axhline(100 * panel["base"], ls="--", color="gray", label="base policy")
         _finish(ax, panel["title"])

@@ -31,7 +31,7 @@ nothing about seed-to-seed variation.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -44,8 +44,9 @@ def _check_budget(steps: np.ndarray, budget: float) -> None:
     if np.any(np.diff(steps) <= 0):
         raise ValueError(f"steps must be strictly increasing, got {steps.tolist()}")
     if not steps[0] <= budget <= steps[-1]:
-        raise ValueError(f"budget {budget:g} is outside the evaluated range [{steps[0]:g}, {steps[-1]:g}]"
-                         " (no extrapolation)")
+        raise ValueError(
+            f"budget {budget:g} is outside the evaluated range [{steps[0]:g}, {steps[-1]:g}] (no extrapolation)"
+        )
 
 
 def at_budget(steps, values, budget: float) -> np.ndarray:
@@ -72,8 +73,13 @@ def normalised_auc(steps, values, budget: float) -> np.ndarray:
     return area / (budget - steps[0])
 
 
-def bootstrap(statistic: Callable[..., float], methods: Sequence[Sequence[np.ndarray]], *,
-              n_boot: int = DEFAULT_BOOTSTRAP, seed: int = 0) -> np.ndarray:
+def bootstrap(
+    statistic: Callable[..., float],
+    methods: Sequence[Sequence[np.ndarray]],
+    *,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> np.ndarray:
     """Replicates (n_boot,) of statistic(*resampled methods), resampling seeds and episodes.
 
     methods: per method a tuple of arrays shaped (S_k, ..., E) (e.g. (success,
@@ -127,19 +133,38 @@ def percentile_interval(replicates: np.ndarray, level: float = 0.95) -> tuple[fl
     return float(lo), float(hi)
 
 
-def estimate(statistic: Callable[..., float], arrays: Sequence[np.ndarray], *, level: float = 0.95,
-             n_boot: int = DEFAULT_BOOTSTRAP, seed: int = 0) -> Estimate:
+def estimate(
+    statistic: Callable[..., float],
+    arrays: Sequence[np.ndarray],
+    *,
+    level: float = 0.95,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> Estimate:
     """statistic(*arrays) with its percentile bootstrap interval over seeds and episodes."""
     arrays = tuple(np.asarray(a) for a in arrays)
     reps = bootstrap(lambda method: statistic(*method), [arrays], n_boot=n_boot, seed=seed)
     low, high = percentile_interval(reps, level)
-    per_seed = tuple(float(statistic(*(a[s:s + 1] for a in arrays))) for s in range(arrays[0].shape[0]))
-    return Estimate(value=float(statistic(*arrays)), low=low, high=high, per_seed=per_seed,
-                    seeds=int(arrays[0].shape[0]), episodes=int(arrays[0].shape[-1]))
+    per_seed = tuple(float(statistic(*(a[s : s + 1] for a in arrays))) for s in range(arrays[0].shape[0]))
+    return Estimate(
+        value=float(statistic(*arrays)),
+        low=low,
+        high=high,
+        per_seed=per_seed,
+        seeds=int(arrays[0].shape[0]),
+        episodes=int(arrays[0].shape[-1]),
+    )
 
 
-def compare(contrast: Callable[[tuple, tuple], float], a: Sequence[np.ndarray], b: Sequence[np.ndarray], *,
-            level: float = 0.95, n_boot: int = DEFAULT_BOOTSTRAP, seed: int = 0) -> tuple[float, float, float]:
+def compare(
+    contrast: Callable[[tuple, tuple], float],
+    a: Sequence[np.ndarray],
+    b: Sequence[np.ndarray],
+    *,
+    level: float = 0.95,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> tuple[float, float, float]:
     """contrast(a, b) (e.g. a difference or a ratio of two methods' statistics) and its interval.
 
     Paired by episode: one episode draw per replicate serves both methods; their
@@ -150,8 +175,15 @@ def compare(contrast: Callable[[tuple, tuple], float], a: Sequence[np.ndarray], 
     return float(contrast(a, b)), low, high
 
 
-def difference(statistic: Callable[..., float], a: Sequence[np.ndarray], b: Sequence[np.ndarray], *,
-               level: float = 0.95, n_boot: int = DEFAULT_BOOTSTRAP, seed: int = 0) -> tuple[float, float, float]:
+def difference(
+    statistic: Callable[..., float],
+    a: Sequence[np.ndarray],
+    b: Sequence[np.ndarray],
+    *,
+    level: float = 0.95,
+    n_boot: int = DEFAULT_BOOTSTRAP,
+    seed: int = 0,
+) -> tuple[float, float, float]:
     """statistic(a) - statistic(b) and its interval, paired by episode (one shared episode draw)."""
     return compare(lambda x, y: statistic(*x) - statistic(*y), a, b, level=level, n_boot=n_boot, seed=seed)
 

@@ -30,8 +30,8 @@ DROP_HEIGHT = 0.01  # robosuite's z_offset for the cube
 
 
 def lift_xml(opts: scene.PhysicsOptions) -> str:
-  h = 0.021  # nominal half-size; the episode's size is set through the model
-  world = f"""
+    h = 0.021  # nominal half-size; the episode's size is set through the model
+    world = f"""
     <geom name="table_visual" type="box" size="0.4 0.4 {TABLE_Z / 2}" pos="0 0 {TABLE_Z / 2}"
           material="table"/>
     <geom name="table_top" type="plane" size="0.4 0.4 0.01" pos="0 0 {TABLE_Z}"
@@ -41,52 +41,57 @@ def lift_xml(opts: scene.PhysicsOptions) -> str:
       <geom name="cube" type="box" size="{h} {h} {h}" density="{CUBE_DENSITY}"
             rgba=".8 .15 .15 1"/>
     </body>"""
-  table_friction = (1.0, 1.0, 5e-3, 1e-4, 1e-4)
-  pairs = [scene.pair_xml("cube", "table_top", table_friction)]
-  pairs += scene.hand_pairs(["table_top"], ["cube"])
-  return scene.assemble("lift_mjx", opts, EEF_START, "", world, pairs), EEF_START
+    table_friction = (1.0, 1.0, 5e-3, 1e-4, 1e-4)
+    pairs = [scene.pair_xml("cube", "table_top", table_friction)]
+    pairs += scene.hand_pairs(["table_top"], ["cube"])
+    return scene.assemble("lift_mjx", opts, EEF_START, "", world, pairs), EEF_START
 
 
 class Lift(HandTaskEnv):
-  name = "lift_mjx"
-  obj_body = "cube"
-  horizon = 300
-  obs_object_size = 10
+    name = "lift_mjx"
+    obj_body = "cube"
+    horizon = 300
+    obs_object_size = 10
 
-  def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
-    physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
-    xml, hand_start = lift_xml(physics)
-    super().__init__(xml, hand_start,
-                     workspace_lo=(-0.35, -0.35, TABLE_Z + scene.EEF_MIN_HEIGHT),
-                     workspace_hi=(0.35, 0.35, TABLE_Z + 0.45), reward=reward, physics=physics)
-    self._cube_geom = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "cube")
+    def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
+        physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
+        xml, hand_start = lift_xml(physics)
+        super().__init__(
+            xml,
+            hand_start,
+            workspace_lo=(-0.35, -0.35, TABLE_Z + scene.EEF_MIN_HEIGHT),
+            workspace_hi=(0.35, 0.35, TABLE_Z + 0.45),
+            reward=reward,
+            physics=physics,
+        )
+        self._cube_geom = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "cube")
 
-  def _model(self, info):
-    size = self.sys.geom_size.at[self._cube_geom].set(info["cube_half"])
-    return self.sys.replace(geom_size=size)
+    def _model(self, info):
+        size = self.sys.geom_size.at[self._cube_geom].set(info["cube_half"])
+        return self.sys.replace(geom_size=size)
 
-  def _spawn(self, rng):
-    k_size, k_xy, k_yaw = jax.random.split(rng, 3)
-    half = jax.random.uniform(k_size, (3,), minval=CUBE_HALF_RANGE[0], maxval=CUBE_HALF_RANGE[1])
-    xy = jax.random.uniform(k_xy, (2,), minval=-SPAWN_XY, maxval=SPAWN_XY)
-    yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2 * jnp.pi)
-    pos = jnp.concatenate([xy, jnp.array([TABLE_Z + DROP_HEIGHT]) + half[2]])
-    return jnp.concatenate([pos, rot.yaw_quat(yaw)]), {"cube_half": half}
+    def _spawn(self, rng):
+        k_size, k_xy, k_yaw = jax.random.split(rng, 3)
+        half = jax.random.uniform(k_size, (3,), minval=CUBE_HALF_RANGE[0], maxval=CUBE_HALF_RANGE[1])
+        xy = jax.random.uniform(k_xy, (2,), minval=-SPAWN_XY, maxval=SPAWN_XY)
+        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2 * jnp.pi)
+        pos = jnp.concatenate([xy, jnp.array([TABLE_Z + DROP_HEIGHT]) + half[2]])
+        return jnp.concatenate([pos, rot.yaw_quat(yaw)]), {"cube_half": half}
 
-  def _object_obs(self, d, info, eef_pos, eef_quat):
-    p = self.obj_pos(d)
-    return jnp.concatenate([p, rot.wxyz_to_xyzw(self.obj_quat(d)), eef_pos - p])
+    def _object_obs(self, d, info, eef_pos, eef_quat):
+        p = self.obj_pos(d)
+        return jnp.concatenate([p, rot.wxyz_to_xyzw(self.obj_quat(d)), eef_pos - p])
 
-  def _success(self, d, info):
-    return (self.obj_pos(d)[2] > SUCCESS_HEIGHT).astype(jnp.float32)
+    def _success(self, d, info):
+        return (self.obj_pos(d)[2] > SUCCESS_HEIGHT).astype(jnp.float32)
 
-  def grasped(self, d):
-    return jnp.all(self.pads_touching(d, [self._cube_geom]))
+    def grasped(self, d):
+        return jnp.all(self.pads_touching(d, [self._cube_geom]))
 
-  def _dense_reward(self, d, info):
-    """Staged reward as robosuite's Lift: reach (<=0.1), grasp (0.25), lift (<=0.75)."""
-    dist = jnp.linalg.norm(self.eef_pos(d) - self.obj_pos(d))
-    reach = 0.1 * (1.0 - jnp.tanh(10.0 * dist))
-    grasp = self.grasped(d)
-    height = jnp.clip((self.obj_pos(d)[2] - TABLE_Z - info["cube_half"][2]) / 0.02, 0.0, 1.0)
-    return jnp.where(grasp, 0.25 + 0.5 * height, reach)
+    def _dense_reward(self, d, info):
+        """Staged reward as robosuite's Lift: reach (<=0.1), grasp (0.25), lift (<=0.75)."""
+        dist = jnp.linalg.norm(self.eef_pos(d) - self.obj_pos(d))
+        reach = 0.1 * (1.0 - jnp.tanh(10.0 * dist))
+        grasp = self.grasped(d)
+        height = jnp.clip((self.obj_pos(d)[2] - TABLE_Z - info["cube_half"][2]) / 0.02, 0.0, 1.0)
+        return jnp.where(grasp, 0.25 + 0.5 * height, reach)

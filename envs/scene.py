@@ -93,43 +93,44 @@ FINGER_FORCE_LIMIT = 20.0  # N
 
 @dataclasses.dataclass(frozen=True)
 class PhysicsOptions:
-  """Solver settings shared by the tasks (overridable via envs.make)."""
+    """Solver settings shared by the tasks (overridable via envs.make)."""
 
-  cone: str = "elliptic"
-  impratio: float = 1.0
-  iterations: int = 4
-  ls_iterations: int = 6
-  # None: "sparse" on the CPU, "dense" on accelerators. On the CPU a dense mass
-  # matrix adds a second batched LAPACK Cholesky per step, and two of them
-  # running at once deadlock jaxlib's CPU kernels at batch >= 256.
-  jacobian: str | None = None
-  osc_kp: float = OSC_KP  # hand PD gains per unit inertia (see OSC_KP above)
-  osc_kd: float = OSC_KD
-  # MJX keeps at most this many contacts per condim group, the deepest (its
-  # `max_contact_points`): the solver's cost grows with every candidate contact
-  # while only a few touch at once. None: the task's MAX_CONTACTS; -1: keep all.
-  max_contacts: int | None = None
+    cone: str = "elliptic"
+    impratio: float = 1.0
+    iterations: int = 4
+    ls_iterations: int = 6
+    # None: "sparse" on the CPU, "dense" on accelerators. On the CPU a dense mass
+    # matrix adds a second batched LAPACK Cholesky per step, and two of them
+    # running at once deadlock jaxlib's CPU kernels at batch >= 256.
+    jacobian: str | None = None
+    osc_kp: float = OSC_KP  # hand PD gains per unit inertia (see OSC_KP above)
+    osc_kd: float = OSC_KD
+    # MJX keeps at most this many contacts per condim group, the deepest (its
+    # `max_contact_points`): the solver's cost grows with every candidate contact
+    # while only a few touch at once. None: the task's MAX_CONTACTS; -1: keep all.
+    max_contacts: int | None = None
 
 
 def with_max_contacts(opts: PhysicsOptions, task_default: int) -> PhysicsOptions:
-  """opts with max_contacts set to the task's default where the user left it None."""
-  if opts.max_contacts is not None:
-    return opts
-  return dataclasses.replace(opts, max_contacts=task_default)
+    """opts with max_contacts set to the task's default where the user left it None."""
+    if opts.max_contacts is not None:
+        return opts
+    return dataclasses.replace(opts, max_contacts=task_default)
 
 
 def jacobian_for_backend(opts: PhysicsOptions) -> str:
-  """The MJCF `jacobian` option: the user's, else sparse on CPU and dense elsewhere."""
-  if opts.jacobian is not None:
-    if opts.jacobian not in ("dense", "sparse", "auto"):
-      raise ValueError(f"jacobian={opts.jacobian!r}; allowed: 'dense', 'sparse', 'auto' or None")
-    return opts.jacobian
-  import jax
-  return "sparse" if jax.default_backend() == "cpu" else "dense"
+    """The MJCF `jacobian` option: the user's, else sparse on CPU and dense elsewhere."""
+    if opts.jacobian is not None:
+        if opts.jacobian not in ("dense", "sparse", "auto"):
+            raise ValueError(f"jacobian={opts.jacobian!r}; allowed: 'dense', 'sparse', 'auto' or None")
+        return opts.jacobian
+    import jax
+
+    return "sparse" if jax.default_backend() == "cpu" else "dense"
 
 
 def option_xml(opts: PhysicsOptions) -> str:
-  return f"""
+    return f"""
   <option timestep="{PHYSICS_DT}" integrator="implicitfast" cone="{opts.cone}" jacobian="{jacobian_for_backend(opts)}"
           impratio="{opts.impratio}" iterations="{opts.iterations}"
           ls_iterations="{opts.ls_iterations}" solver="Newton">
@@ -155,15 +156,15 @@ def option_xml(opts: PhysicsOptions) -> str:
 
 
 def _finger_xml(side: str, sign: int) -> str:
-  """One finger: a slide along hand-local y, a link capsule and the collision pad.
+    """One finger: a slide along hand-local y, a link capsule and the collision pad.
 
-  The pad's inner face sits at hand-local y = finger qpos, so the opening
-  between the pads is q_left - q_right.
-  """
-  px, py, pz = PAD_HALF
-  lo, hi = (0, FINGER_RANGE) if sign > 0 else (-FINGER_RANGE, 0)
-  ly = sign * LINK_RADIUS
-  return f"""
+    The pad's inner face sits at hand-local y = finger qpos, so the opening
+    between the pads is q_left - q_right.
+    """
+    px, py, pz = PAD_HALF
+    lo, hi = (0, FINGER_RANGE) if sign > 0 else (-FINGER_RANGE, 0)
+    ly = sign * LINK_RADIUS
+    return f"""
         <body name="finger_{side}" gravcomp="1">
           <joint name="finger_{side}" type="slide" axis="0 1 0" range="{lo} {hi}" armature="0.01"/>
           <inertial pos="0 {sign * py:.4f} 0" mass="{FINGER_MASS}" diaginertia="2e-5 2e-5 1e-5"/>
@@ -175,11 +176,11 @@ def _finger_xml(side: str, sign: int) -> str:
 
 
 def world_xml(hand_start: tuple[float, float, float]) -> str:
-  """Lights, floor, cameras and the floating hand with its eef at `hand_start`."""
-  x, y, z = hand_start
-  r, hl = PALM_RADIUS, PALM_HALF_LENGTH
-  inertia = f"{HAND_INERTIA} {HAND_INERTIA} {HAND_INERTIA}"
-  return f"""
+    """Lights, floor, cameras and the floating hand with its eef at `hand_start`."""
+    x, y, z = hand_start
+    r, hl = PALM_RADIUS, PALM_HALF_LENGTH
+    inertia = f"{HAND_INERTIA} {HAND_INERTIA} {HAND_INERTIA}"
+    return f"""
     <light pos="0 -0.6 2.5" dir="0 0.2 -1" diffuse=".8 .8 .8" castshadow="true"/>
     <light pos="1 1 2.5" dir="-0.3 -0.3 -1" diffuse=".4 .4 .4" castshadow="false"/>
     <geom name="floor" type="plane" size="3 3 .1" material="floor"/>
@@ -209,14 +210,21 @@ HAND_JOINTS = ("hand_x", "hand_y", "hand_z", "hand_rx", "hand_ry", "hand_rz")
 
 
 def actuator_xml() -> str:
-  """Force/torque motors on the six hand joints (the OSC law sets them every
-  substep) and force-limited position servos on the fingers."""
-  motor = lambda j, lim: (f'<motor name="{j}" joint="{j}" ctrlrange="{-lim} {lim}"/>')  # noqa: E731
-  finger = lambda j: (f'<position name="{j}" joint="{j}" kp="{FINGER_KP}" kv="{FINGER_KV}" '  # noqa: E731
-                      f'forcerange="{-FINGER_FORCE_LIMIT} {FINGER_FORCE_LIMIT}"/>')
-  return ("<actuator>" + "".join(motor(j, SLIDE_FORCE_LIMIT) for j in HAND_JOINTS[:3])
-          + "".join(motor(j, HINGE_TORQUE_LIMIT) for j in HAND_JOINTS[3:])
-          + finger("finger_left") + finger("finger_right") + "</actuator>")
+    """Force/torque motors on the six hand joints (the OSC law sets them every
+    substep) and force-limited position servos on the fingers."""
+    motor = lambda j, lim: f'<motor name="{j}" joint="{j}" ctrlrange="{-lim} {lim}"/>'  # noqa: E731
+    finger = lambda j: (
+        f'<position name="{j}" joint="{j}" kp="{FINGER_KP}" kv="{FINGER_KV}" '  # noqa: E731
+        f'forcerange="{-FINGER_FORCE_LIMIT} {FINGER_FORCE_LIMIT}"/>'
+    )
+    return (
+        "<actuator>"
+        + "".join(motor(j, SLIDE_FORCE_LIMIT) for j in HAND_JOINTS[:3])
+        + "".join(motor(j, HINGE_TORQUE_LIMIT) for j in HAND_JOINTS[3:])
+        + finger("finger_left")
+        + finger("finger_right")
+        + "</actuator>"
+    )
 
 
 PAIR_SOLIMP = "0.9 0.95 0.001"  # MuJoCo's pair default; stiffer blew up grasps at dt 0.01
@@ -240,34 +248,48 @@ PAD_SOLREF = "0.01 1"
 HAND_FRICTION = (1.0, 1.0, 5e-3, 1e-4, 1e-4)  # any hand part against the scene
 
 
-def pair_xml(geom1: str, geom2: str, friction=(1.0, 1.0, 0.005, 1e-4, 1e-4),
-             condim: int = 3, solimp: str | None = None, solref: str | None = None) -> str:
-  fr = " ".join(f"{v:g}" for v in friction)
-  return (f'<pair geom1="{geom1}" geom2="{geom2}" condim="{condim}" friction="{fr}" '
-          f'solimp="{solimp or PAIR_SOLIMP}" solref="{solref or PAIR_SOLREF}"/>')
+def pair_xml(
+    geom1: str,
+    geom2: str,
+    friction=(1.0, 1.0, 0.005, 1e-4, 1e-4),
+    condim: int = 3,
+    solimp: str | None = None,
+    solref: str | None = None,
+) -> str:
+    fr = " ".join(f"{v:g}" for v in friction)
+    return (
+        f'<pair geom1="{geom1}" geom2="{geom2}" condim="{condim}" friction="{fr}" '
+        f'solimp="{solimp or PAIR_SOLIMP}" solref="{solref or PAIR_SOLREF}"/>'
+    )
 
 
 def hand_pairs(scene_geoms, object_geoms, hand_geoms=HAND_GEOMS, pad_spin: float = 0.05) -> list[str]:
-  """Contact pairs of the hand's parts with fixed scene geoms and with the object's.
+    """Contact pairs of the hand's parts with fixed scene geoms and with the object's.
 
-  The pads grip the object with PAD_FRICTION (torsional coefficient
-  max(0.05, pad_spin), condim 4); every other pair uses HAND_FRICTION.
-  Only the pairs listed by a task exist (explicit pairs).
-  """
-  pad = PAD_FRICTION[:2] + (max(PAD_FRICTION[2], pad_spin),) + PAD_FRICTION[3:]
-  pairs = [pair_xml(h, g, HAND_FRICTION) for h in hand_geoms for g in scene_geoms]
-  for h in hand_geoms:
-    pairs += [pair_xml(h, g, pad, condim=PAD_CONDIM, solimp=PAD_SOLIMP, solref=PAD_SOLREF) if h in PADS
-              else pair_xml(h, g, HAND_FRICTION) for g in object_geoms]
-  return pairs
+    The pads grip the object with PAD_FRICTION (torsional coefficient
+    max(0.05, pad_spin), condim 4); every other pair uses HAND_FRICTION.
+    Only the pairs listed by a task exist (explicit pairs).
+    """
+    pad = PAD_FRICTION[:2] + (max(PAD_FRICTION[2], pad_spin),) + PAD_FRICTION[3:]
+    pairs = [pair_xml(h, g, HAND_FRICTION) for h in hand_geoms for g in scene_geoms]
+    for h in hand_geoms:
+        pairs += [
+            pair_xml(h, g, pad, condim=PAD_CONDIM, solimp=PAD_SOLIMP, solref=PAD_SOLREF)
+            if h in PADS
+            else pair_xml(h, g, HAND_FRICTION)
+            for g in object_geoms
+        ]
+    return pairs
 
 
-def assemble(name: str, opts: PhysicsOptions, hand_start, assets: str, world: str,
-             pairs: list[str]) -> str:
-  """Full MJCF of one task: options, assets, world bodies, contacts, actuators."""
-  custom = "" if opts.max_contacts is None or opts.max_contacts < 0 else (
-      f'<custom><numeric name="max_contact_points" data="{opts.max_contacts}"/></custom>')
-  return f"""<mujoco model="{name}">
+def assemble(name: str, opts: PhysicsOptions, hand_start, assets: str, world: str, pairs: list[str]) -> str:
+    """Full MJCF of one task: options, assets, world bodies, contacts, actuators."""
+    custom = (
+        ""
+        if opts.max_contacts is None or opts.max_contacts < 0
+        else (f'<custom><numeric name="max_contact_points" data="{opts.max_contacts}"/></custom>')
+    )
+    return f"""<mujoco model="{name}">
   {option_xml(opts)}
   <asset>{assets}</asset>
   <worldbody>

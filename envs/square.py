@@ -56,12 +56,12 @@ NUT_SPIN_FRICTION = 0.3  # robosuite's square-nut friction (0.95, 0.3, 0.1), con
 
 
 def square_xml(opts: scene.PhysicsOptions):
-  bar = (NUT_OUTER - NUT_HOLE) / 2  # half width of a ring bar
-  mid = NUT_HOLE + bar  # distance of a bar centre from the nut centre
-  t = NUT_HALF_THICK
-  hx, hy, hz = HANDLE_HALF
-  px, py, pz = PEG_HALF
-  world = f"""
+    bar = (NUT_OUTER - NUT_HOLE) / 2  # half width of a ring bar
+    mid = NUT_HOLE + bar  # distance of a bar centre from the nut centre
+    t = NUT_HALF_THICK
+    hx, hy, hz = HANDLE_HALF
+    px, py, pz = PEG_HALF
+    world = f"""
     <geom name="table_visual" type="box" size="0.4 0.4 {TABLE_Z / 2}" pos="0 0 {TABLE_Z / 2}"
           material="table"/>
     <geom name="table_top" type="plane" size="0.4 0.4 0.01" pos="0 0 {TABLE_Z}"
@@ -81,63 +81,68 @@ def square_xml(opts: scene.PhysicsOptions):
       <geom name="nut_handle" type="box" size="{hx} {hy} {hz}" pos="{HANDLE_CENTER} 0 0"
             density="100" rgba=".85 .7 .2 1"/>
     </body>"""
-  pairs = [scene.pair_xml(g, "table_top", TABLE_FRICTION) for g in ("nut_ypos", "nut_yneg")]
-  peg_condim = 1 if opts.cone == "pyramidal" else 3
-  pairs += [scene.pair_xml(g, "peg", TABLE_FRICTION, condim=peg_condim)
-            for g in ("nut_ypos", "nut_yneg", "nut_xpos", "nut_xneg")]
-  pairs += scene.hand_pairs(["table_top", "peg"], ["nut_handle", "nut_xpos"], pad_spin=NUT_SPIN_FRICTION)
-  return scene.assemble("square_mjx", opts, EEF_START, "", world, pairs), EEF_START
+    pairs = [scene.pair_xml(g, "table_top", TABLE_FRICTION) for g in ("nut_ypos", "nut_yneg")]
+    peg_condim = 1 if opts.cone == "pyramidal" else 3
+    pairs += [
+        scene.pair_xml(g, "peg", TABLE_FRICTION, condim=peg_condim)
+        for g in ("nut_ypos", "nut_yneg", "nut_xpos", "nut_xneg")
+    ]
+    pairs += scene.hand_pairs(["table_top", "peg"], ["nut_handle", "nut_xpos"], pad_spin=NUT_SPIN_FRICTION)
+    return scene.assemble("square_mjx", opts, EEF_START, "", world, pairs), EEF_START
 
 
 class Square(HandTaskEnv):
-  name = "square_mjx"
-  obj_body = "nut"
-  horizon = 400
-  obs_object_size = 14
+    name = "square_mjx"
+    obj_body = "nut"
+    horizon = 400
+    obs_object_size = 14
 
-  def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
-    physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
-    xml, hand_start = square_xml(physics)
-    super().__init__(xml, hand_start,
-                     workspace_lo=(-0.35, -0.35, TABLE_Z + scene.EEF_MIN_HEIGHT),
-                     workspace_hi=(0.4, 0.4, TABLE_Z + 0.45), reward=reward, physics=physics)
-    gid = lambda n: mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, n)
-    self._nut_geoms = [gid(n) for n in ("nut_ypos", "nut_yneg", "nut_xpos", "nut_xneg",
-                                        "nut_handle")]
+    def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
+        physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
+        xml, hand_start = square_xml(physics)
+        super().__init__(
+            xml,
+            hand_start,
+            workspace_lo=(-0.35, -0.35, TABLE_Z + scene.EEF_MIN_HEIGHT),
+            workspace_hi=(0.4, 0.4, TABLE_Z + 0.45),
+            reward=reward,
+            physics=physics,
+        )
+        gid = lambda n: mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, n)
+        self._nut_geoms = [gid(n) for n in ("nut_ypos", "nut_yneg", "nut_xpos", "nut_xneg", "nut_handle")]
 
-  def _spawn(self, rng):
-    k_x, k_y, k_yaw = jax.random.split(rng, 3)
-    x = jax.random.uniform(k_x, (), minval=SPAWN_X[0], maxval=SPAWN_X[1])
-    y = jax.random.uniform(k_y, (), minval=SPAWN_Y[0], maxval=SPAWN_Y[1])
-    yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2 * jnp.pi)
-    pos = jnp.stack([x, y, jnp.asarray(SPAWN_Z)])
-    return jnp.concatenate([pos, rot.yaw_quat(yaw)]), {}
+    def _spawn(self, rng):
+        k_x, k_y, k_yaw = jax.random.split(rng, 3)
+        x = jax.random.uniform(k_x, (), minval=SPAWN_X[0], maxval=SPAWN_X[1])
+        y = jax.random.uniform(k_y, (), minval=SPAWN_Y[0], maxval=SPAWN_Y[1])
+        yaw = jax.random.uniform(k_yaw, (), minval=0.0, maxval=2 * jnp.pi)
+        pos = jnp.stack([x, y, jnp.asarray(SPAWN_Z)])
+        return jnp.concatenate([pos, rot.yaw_quat(yaw)]), {}
 
-  def _object_obs(self, d, info, eef_pos, eef_quat):
-    p, q = self.obj_pos(d), self.obj_quat(d)
-    return jnp.concatenate([p, rot.wxyz_to_xyzw(q), object_in_eef_obs(p, q, eef_pos, eef_quat)])
+    def _object_obs(self, d, info, eef_pos, eef_quat):
+        p, q = self.obj_pos(d), self.obj_quat(d)
+        return jnp.concatenate([p, rot.wxyz_to_xyzw(q), object_in_eef_obs(p, q, eef_pos, eef_quat)])
 
-  def on_peg(self, p):
-    return ((jnp.abs(p[0] - PEG_XY[0]) < SUCCESS_XY) & (jnp.abs(p[1] - PEG_XY[1]) < SUCCESS_XY)
-            & (p[2] < SUCCESS_Z))
+    def on_peg(self, p):
+        return (jnp.abs(p[0] - PEG_XY[0]) < SUCCESS_XY) & (jnp.abs(p[1] - PEG_XY[1]) < SUCCESS_XY) & (p[2] < SUCCESS_Z)
 
-  def _success(self, d, info):
-    p = self.obj_pos(d)
-    released = jnp.linalg.norm(self.eef_pos(d) - p) > RELEASE_DIST
-    return (self.on_peg(p) & released).astype(jnp.float32)
+    def _success(self, d, info):
+        p = self.obj_pos(d)
+        released = jnp.linalg.norm(self.eef_pos(d) - p) > RELEASE_DIST
+        return (self.on_peg(p) & released).astype(jnp.float32)
 
-  def grasped(self, d):
-    return jnp.all(self.pads_touching(d, self._nut_geoms))
+    def grasped(self, d):
+        return jnp.all(self.pads_touching(d, self._nut_geoms))
 
-  def _dense_reward(self, d, info):
-    """Staged as robosuite's NutAssembly: reach 0.1, grasp 0.35, lift 0.5, hover 0.7."""
-    p, eef = self.obj_pos(d), self.eef_pos(d)
-    handle = p + rot.rotate(self.obj_quat(d), jnp.array([HANDLE_CENTER, 0.0, 0.0]))
-    reach = 0.1 * (1.0 - jnp.tanh(10.0 * jnp.linalg.norm(eef - handle)))
-    grasp = self.grasped(d)
-    peg_top = PEG_CENTER_Z + PEG_HALF[2]
-    lifted = p[2] > peg_top + 0.01
-    lift = 0.35 + 0.15 * (1.0 - jnp.tanh(15.0 * jnp.maximum(peg_top + 0.03 - p[2], 0.0)))
-    hover = 0.5 + 0.2 * (1.0 - jnp.tanh(10.0 * jnp.linalg.norm(p[:2] - jnp.asarray(PEG_XY))))
-    staged = jnp.where(grasp, jnp.where(lifted, hover, lift), reach)
-    return jnp.where(self.on_peg(p), 0.7, staged)
+    def _dense_reward(self, d, info):
+        """Staged as robosuite's NutAssembly: reach 0.1, grasp 0.35, lift 0.5, hover 0.7."""
+        p, eef = self.obj_pos(d), self.eef_pos(d)
+        handle = p + rot.rotate(self.obj_quat(d), jnp.array([HANDLE_CENTER, 0.0, 0.0]))
+        reach = 0.1 * (1.0 - jnp.tanh(10.0 * jnp.linalg.norm(eef - handle)))
+        grasp = self.grasped(d)
+        peg_top = PEG_CENTER_Z + PEG_HALF[2]
+        lifted = p[2] > peg_top + 0.01
+        lift = 0.35 + 0.15 * (1.0 - jnp.tanh(15.0 * jnp.maximum(peg_top + 0.03 - p[2], 0.0)))
+        hover = 0.5 + 0.2 * (1.0 - jnp.tanh(10.0 * jnp.linalg.norm(p[:2] - jnp.asarray(PEG_XY))))
+        staged = jnp.where(grasp, jnp.where(lifted, hover, lift), reach)
+        return jnp.where(self.on_peg(p), 0.7, staged)

@@ -18,22 +18,22 @@ import jax.numpy as jnp
 
 
 class RunsToTimeLimit:
-  """An env whose episodes end at the time limit only (attributes pass through to `env`)."""
+    """An env whose episodes end at the time limit only (attributes pass through to `env`)."""
 
-  def __init__(self, env):
-    self.env = env
+    def __init__(self, env):
+        self.env = env
 
-  def __getattr__(self, name):
-    return getattr(self.env, name)
+    def __getattr__(self, name):
+        return getattr(self.env, name)
 
-  def reset(self, key):
-    state = self.env.reset(key)
-    return state.replace(metrics={**state.metrics, "episode_success": jnp.zeros(())})
+    def reset(self, key):
+        state = self.env.reset(key)
+        return state.replace(metrics={**state.metrics, "episode_success": jnp.zeros(())})
 
-  def step(self, state, action):
-    new = self.env.step(state, action)
-    timeout = (new.info["steps"] >= self.env.max_episode_steps).astype(jnp.float32)
-    done = jnp.maximum(timeout, new.metrics["unstable"])
-    info = {**new.info, "truncation": jnp.zeros_like(new.info["truncation"])}
-    ever = jnp.maximum(state.metrics["episode_success"], new.metrics["success"])
-    return new.replace(done=done, info=info, metrics={**new.metrics, "episode_success": ever})
+    def step(self, state, action):
+        new = self.env.step(state, action)
+        timeout = (new.info["steps"] >= self.env.max_episode_steps).astype(jnp.float32)
+        done = jnp.maximum(timeout, new.metrics["unstable"])
+        info = {**new.info, "truncation": jnp.zeros_like(new.info["truncation"])}
+        ever = jnp.maximum(state.metrics["episode_success"], new.metrics["success"])
+        return new.replace(done=done, info=info, metrics={**new.metrics, "episode_success": ever})

@@ -15,11 +15,19 @@ import envs
 from configs import experiments as exp_cfg
 from configs import presets
 from configs import train as config_lib
-from dlsrl_jax import sweep
+from dlsrl_jax import driver
 from dlsrl_jax.experiments import plan as plan_lib
 
-TINY = dict(steps=1536, eval_every=768, eval_episodes=4, selection_episodes=2, initial_random_iterations=16,
-            actor_delay_updates=8, alpha_lr=1e-2, checkpoints=False)
+TINY = dict(
+    steps=1536,
+    eval_every=768,
+    eval_episodes=4,
+    selection_episodes=2,
+    initial_rollout_iterations=16,
+    actor_delay_updates=8,
+    alpha_lr=1e-2,
+    checkpoints=False,
+)
 
 
 def main() -> None:
@@ -30,8 +38,9 @@ def main() -> None:
         experiment, scale = exp_cfg.EXPERIMENTS["departures_plain"], exp_cfg.SCALES["cpu_plain"]
         cfg = plan_lib.run_config("lift_mjx", exp_cfg.METHODS["dlsrl"], experiment, scale, (0,), 0, sys.argv[2])
         out, stop = sys.argv[2], 1
-    result = sweep.run_training(cfg, envs.make(cfg.env), sweep.load_base_policy(cfg), out, progress=False,
-                                stop_after_intervals=stop)
+    result = driver.run_training(
+        cfg, envs.make(cfg.env), driver.load_base_policy(cfg), out, progress=False, stop_after_intervals=stop
+    )
     rows = result.rows[result.agents[0].name]
     print(json.dumps([{k: v for k, v in row.items() if k != "wall_time"} for row in rows]))
 

@@ -16,15 +16,15 @@ import jax
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 
-from dlsrl_jax import distributed, sweep  # noqa: E402
 from test_loop_toyenv import shared_env, shared_policy, tiny_config  # noqa: E402
+
+from dlsrl_jax import distributed, driver  # noqa: E402
 
 KEYS = ("env_steps", "success_rate", "episode_length", "critic_loss", "actor_loss")
 
 
 def rows_of(result):
-    return {name: [{k: r.get(k) for k in KEYS if k in r} for r in rows]
-            for name, rows in result.rows.items()}
+    return {name: [{k: r.get(k) for k in KEYS if k in r} for r in rows] for name, rows in result.rows.items()}
 
 
 def main() -> None:
@@ -36,13 +36,17 @@ def main() -> None:
     cases = {"sweep": (sweep_cfg, "agents"), "large": (big_cfg, "envs")}
     for label in wanted:
         cfg, layout = cases[label]
-        agents = len(sweep.enumerate_agents(cfg, pathlib.Path(tempfile.gettempdir())))
+        agents = len(driver.enumerate_agents(cfg, pathlib.Path(tempfile.gettempdir())))
         plan = distributed.plan_placement(agents, cfg.num_envs, devices=4, layout=layout)
         with tempfile.TemporaryDirectory() as one, tempfile.TemporaryDirectory() as many:
-            plain = sweep.run_training(cfg, env, policy, one, progress=False)
-            spread = sweep.run_training(cfg, env, policy, many, progress=False, placement=plan)
-        out[label] = {"one_device": rows_of(plain), "sharded": rows_of(spread),
-                      "mesh": plan.mesh.size, "compiles": spread.compile_counts}
+            plain = driver.run_training(cfg, env, policy, one, progress=False)
+            spread = driver.run_training(cfg, env, policy, many, progress=False, placement=plan)
+        out[label] = {
+            "one_device": rows_of(plain),
+            "sharded": rows_of(spread),
+            "mesh": plan.mesh.size,
+            "compiles": spread.compile_counts,
+        }
     print(json.dumps(out))
 
 

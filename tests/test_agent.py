@@ -8,20 +8,28 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_loop_toyenv import tiny_policy
 
 from configs import train as config_lib
 from configs.train import TrainConfig
-from dlsrl_jax import replay, sweep
+from dlsrl_jax import driver, replay
 from dlsrl_jax.algos.dlsrl.distributions import ScaledTanhNormal
 from dlsrl_jax.algos.dlsrl.injection import adapter_features, generate_actions, injection_delta
 from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents
-from dlsrl_jax.algos.dlsrl.losses import (actor_loss, alpha_loss, critic_loss, distillation_latents, distillation_loss,
-                                          regulariser_target, td_target, td_target_from)
+from dlsrl_jax.algos.dlsrl.losses import (
+    actor_loss,
+    alpha_loss,
+    critic_loss,
+    distillation_latents,
+    distillation_loss,
+    regulariser_target,
+    td_target,
+    td_target_from,
+)
 from dlsrl_jax.algos.dlsrl.networks import init_agent, q_act_values, q_lat_values
 from dlsrl_jax.algos.dlsrl.spec import spec_from_config
 from dlsrl_jax.algos.dlsrl.update import METRIC_NAMES, update_step
 from dlsrl_jax.algos.hparams import hparams_from_dict
-from test_loop_toyenv import tiny_policy
 
 B = 5
 OBS = 6
@@ -38,8 +46,9 @@ PLAIN = dict(adapter="plain", discount_mode="step", distill_pairing="min", log_s
 
 
 def _spec(policy, algo, **overrides):
-    cfg = TrainConfig(algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
-                      **{**PLAIN, **overrides})
+    cfg = TrainConfig(
+        algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B, **{**PLAIN, **overrides}
+    )
     return spec_from_config(cfg, policy)
 
 
@@ -50,11 +59,15 @@ def _hp(**kw):
 
 def _batch(spec, key):
     ks = jax.random.split(key, 4)
-    return dict(obs=jax.random.normal(ks[0], (B, OBS)),
-                actions=jax.random.uniform(ks[1], (B,) + spec.z_shape, minval=-1, maxval=1),
-                reward=-jnp.arange(B, dtype=jnp.float32), next_obs=jax.random.normal(ks[2], (B, OBS)),
-                discount_steps=jnp.full((B,), 4.0), terminal=jnp.zeros((B,)),
-                z=jax.random.normal(ks[3], (B,) + spec.z_shape))
+    return dict(
+        obs=jax.random.normal(ks[0], (B, OBS)),
+        actions=jax.random.uniform(ks[1], (B,) + spec.z_shape, minval=-1, maxval=1),
+        reward=-jnp.arange(B, dtype=jnp.float32),
+        next_obs=jax.random.normal(ks[2], (B, OBS)),
+        discount_steps=jnp.full((B,), 4.0),
+        terminal=jnp.zeros((B,)),
+        z=jax.random.normal(ks[3], (B,) + spec.z_shape),
+    )
 
 
 def _nonzero(tree):
@@ -79,8 +92,9 @@ def test_update_step_shapes_and_finite(policy, algo):
     hp = _hp()
     params, opt = init_agent(spec, jax.random.PRNGKey(0), hp)
     batch = _batch(spec, jax.random.PRNGKey(1))
-    new, new_opt, m = jax.jit(lambda p, o, b, k: update_step(spec, policy, None, p, o, hp, policy.params,
-                                                               b, k))(params, opt, batch, jax.random.PRNGKey(2))
+    new, new_opt, m = jax.jit(lambda p, o, b, k: update_step(spec, policy, None, p, o, hp, policy.params, b, k))(
+        params, opt, batch, jax.random.PRNGKey(2)
+    )
     assert set(m) == set(METRIC_NAMES)
     for v in m.values():
         assert v.shape == () and bool(jnp.isfinite(v))
@@ -143,7 +157,7 @@ def test_mapper_bound_tanh_holds_and_none_does_not(policy):
 
 
 def test_per_token_features_give_one_row_per_action_token(policy):
-    spec, params, obs, lat = _mapper_case(policy, mapper_shared_tokens=False)
+    spec, params, obs, lat = _mapper_case(policy, per_token_features=True)
     n_a, d_h = policy.num_action_tokens, policy.width
     f = adapter_features(spec, params.mapper, lat.u)
     assert spec.f_size == n_a * d_h and f.shape == (B, n_a * d_h)
@@ -155,8 +169,9 @@ def test_per_token_features_give_one_row_per_action_token(policy):
     assert q_lat_values(spec, params.q_lat, obs, lat.z, f).shape == (spec.critic_ensemble, B)
 
 
-@pytest.mark.parametrize("overrides", [dict(mapper_shared_tokens=False), dict(mapper_bound="none"),
-                                       dict(mapper_bound="tanh")])
+@pytest.mark.parametrize(
+    "overrides", [dict(per_token_features=True), dict(mapper_bound="none"), dict(mapper_bound="tanh")]
+)
 def test_zero_injection_is_the_frozen_policy(policy, overrides):
     spec, params, obs, lat = _mapper_case(policy, **overrides)
     frozen = policy.sample(policy.params, obs, lat.z)
@@ -173,8 +188,10 @@ def test_squashed_gaussian_log_density():
     z, logp = draw.value, draw.log_prob
     x = jnp.arctanh(z / m)
     s = jnp.exp(log_std) / m  # pre-tanh std: a zero net output gives z ~ N(0, 1) near 0
-    direct = jnp.sum(-0.5 * ((x - mean) / s) ** 2 - jnp.log(s) - 0.5 * math.log(2 * math.pi)
-                     - jnp.log(m * (1 - jnp.tanh(x) ** 2)), axis=-1)
+    direct = jnp.sum(
+        -0.5 * ((x - mean) / s) ** 2 - jnp.log(s) - 0.5 * math.log(2 * math.pi) - jnp.log(m * (1 - jnp.tanh(x) ** 2)),
+        axis=-1,
+    )
     np.testing.assert_allclose(np.asarray(logp), np.asarray(direct), rtol=1e-4, atol=1e-4)
 
 
@@ -183,8 +200,9 @@ def test_actor_gradients_reach_theta_and_omega_only(policy):
     hp = _hp()
     params, _ = init_agent(spec, jax.random.PRNGKey(0), hp)
     obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
-    grads = jax.grad(lambda am, q, la: actor_loss(spec, am, q, la, hp, obs, jax.random.PRNGKey(3))[0],
-                     argnums=(0, 1, 2))((params.actor, params.mapper), params.q_lat, params.log_alpha)
+    grads = jax.grad(
+        lambda am, q, la: actor_loss(spec, am, q, la, hp, obs, jax.random.PRNGKey(3))[0], argnums=(0, 1, 2)
+    )((params.actor, params.mapper), params.q_lat, params.log_alpha)
     (g_actor, g_mapper), g_qlat, g_alpha = grads
     assert _nonzero(g_actor) and _nonzero(g_mapper)  # theta and omega (Eq. 10)
     assert _all_zero(g_qlat) and float(g_alpha) == 0.0  # nu and alpha are constants here
@@ -211,8 +229,11 @@ def test_critic_warmup_keeps_actor_mapper_and_alpha(policy):
     hp = _hp()
     params, opt = init_agent(spec, jax.random.PRNGKey(0), hp)
     batch = _batch(spec, jax.random.PRNGKey(1))
-    step = jax.jit(lambda p, o, active: update_step(spec, policy, None, p, o, hp, policy.params, batch,
-                                                      jax.random.PRNGKey(2), actor_active=active))
+    step = jax.jit(
+        lambda p, o, active: update_step(
+            spec, policy, None, p, o, hp, policy.params, batch, jax.random.PRNGKey(2), actor_active=active
+        )
+    )
     held, held_opt, _ = step(params, opt, jnp.asarray(False))
     moved, _, _ = step(params, opt, jnp.asarray(True))
     for name in ("actor", "mapper", "log_alpha"):
@@ -263,8 +284,15 @@ def test_distillation_noise_from_the_actor_by_fraction(policy):
 
 
 def test_prior_kl_regulariser(policy):
-    cfg = TrainConfig(algo="dlsrl", hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
-                      latent_regulariser="prior_kl")
+    cfg = TrainConfig(
+        algo="dlsrl",
+        hidden_width=16,
+        hidden_layers=1,
+        mapper_width=8,
+        u_dim=3,
+        batch_size=B,
+        latent_regulariser="prior_kl",
+    )
     spec = spec_from_config(cfg, policy)
     assert spec.prior_kl and not _spec(policy, "dlsrl").prior_kl
     hp = _hp(target_kl=3.0)
@@ -273,10 +301,11 @@ def test_prior_kl_regulariser(policy):
     key = jax.random.PRNGKey(6)
     lat = actor_latents(spec, params.actor, hp, obs, key)
     z = np.asarray(lat.z).reshape(B, -1)
-    log_prior = -0.5 * np.sum(z ** 2, axis=1) - 0.5 * z.shape[1] * np.log(2 * np.pi)
+    log_prior = -0.5 * np.sum(z**2, axis=1) - 0.5 * z.shape[1] * np.log(2 * np.pi)
     # alpha weighs log pi^z(z|o) - log N(z; 0, I), a one-sample estimate of KL(pi^z || N(0, I))
-    np.testing.assert_allclose(np.asarray(lat.regulariser(spec)), np.asarray(lat.logp_z) - log_prior,
-                               rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(
+        np.asarray(lat.regulariser(spec)), np.asarray(lat.logp_z) - log_prior, rtol=1e-5, atol=1e-4
+    )
     _, (reg, logp) = actor_loss(spec, (params.actor, params.mapper), params.q_lat, jnp.log(0.1), hp, obs, key)
     np.testing.assert_allclose(np.asarray(reg), np.asarray(lat.regulariser(spec)), rtol=1e-6)
     # the fresh actor is close to the prior: the KL estimate is small (28 dims), unlike log pi(z)
@@ -308,8 +337,8 @@ def test_td_target_is_constant_and_respects_termination(policy):
     np.testing.assert_allclose(np.asarray(y_term), np.asarray(batch["reward"]))
     y4 = target(batch)
     y2 = target({**batch, "discount_steps": jnp.full((B,), 2.0)})
-    v4 = (y4 - batch["reward"]) / 0.9 ** 4
-    v2 = (y2 - batch["reward"]) / 0.9 ** 2
+    v4 = (y4 - batch["reward"]) / 0.9**4
+    v2 = (y2 - batch["reward"]) / 0.9**2
     np.testing.assert_allclose(np.asarray(v4), np.asarray(v2), rtol=1e-5, atol=1e-5)
 
 
@@ -326,18 +355,19 @@ def test_td_regulariser_none_leaves_alpha_out_of_the_target(policy, regulariser)
     next_actions = jax.random.uniform(jax.random.PRNGKey(3), (B,) + soft.z_shape, minval=-1, maxval=1)
     y_soft = td_target_from(soft, params, hp, batch, lat_next, next_actions)
     y_plain = td_target_from(plain, params, hp, batch, lat_next, next_actions)
-    gap = (np.asarray(y_plain) - np.asarray(y_soft)) / 0.9 ** 4
+    gap = (np.asarray(y_plain) - np.asarray(y_soft)) / 0.9**4
     np.testing.assert_allclose(gap, 3.0 * np.asarray(lat_next.regulariser(soft)), rtol=1e-4, atol=1e-4)
     assert np.all(np.abs(gap) > 1e-3)  # the two differ wherever the regulariser is non-zero
     q_next = q_act_values(plain, params.q_act_target, batch["next_obs"], next_actions)
-    np.testing.assert_allclose(np.asarray(y_plain),
-                               np.asarray(batch["reward"] + 0.9 ** 4 * jnp.min(q_next, axis=0)), rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(y_plain), np.asarray(batch["reward"] + 0.9**4 * jnp.min(q_next, axis=0)), rtol=1e-5
+    )
 
 
 def test_td_regulariser_is_validated_and_old_runs_keep_their_identity():
     # runs made before the switch (no td_regulariser in their saved identity) still resume
-    assert "td_regulariser" not in sweep.config_identity(TrainConfig())
-    assert sweep.config_identity(TrainConfig(td_regulariser="none"))["td_regulariser"] == "none"
+    assert "td_regulariser" not in driver.config_identity(TrainConfig())
+    assert driver.config_identity(TrainConfig(td_regulariser="none"))["td_regulariser"] == "none"
     with pytest.raises(ValueError, match="TD regulariser"):
         config_lib.resolve("lift_mjx", "cpu", td_regulariser="hard")
 

@@ -27,8 +27,10 @@ def _run_folder(root, seeds, steps=(20_000, 40_000)):
         io_lib.append_metrics(path, dict(env_steps=0, policy="base", reporting_success=[0, 0, 0, 0]))
         for step, success in zip(steps, TRAINED[a["seed"]]):
             io_lib.append_metrics(path, dict(env_steps=step, policy="agent", reporting_success=success))
-    io_lib.write_json(root / "agent_at_init.json", {"modes": {"sample": {"per_seed": {
-        str(s): {"reporting_success": INIT[s]} for s in seeds}}}})
+    io_lib.write_json(
+        root / "agent_at_init.json",
+        {"modes": {"sample": {"per_seed": {str(s): {"reporting_success": INIT[s]} for s in seeds}}}},
+    )
     return root
 
 

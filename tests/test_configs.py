@@ -13,7 +13,7 @@ import train
 from configs import presets, settings, tasks
 from configs import train as config_lib
 from configs.train import TrainConfig
-from dlsrl_jax import sweep
+from dlsrl_jax import driver
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SETTINGS = config_lib.SETTINGS
@@ -52,8 +52,7 @@ def test_every_default_is_valid_and_sweepables_are_floats():
 
 def test_tables_are_views_of_the_declarations():
     """The module-level tables other code reads keep their shapes and orders."""
-    assert list(config_lib.FLOAT_HPARAMS)[:6] == ["lambda_inj", "actor_lr", "critic_lr", "alpha_lr", "tau",
-                                                   "discount"]
+    assert list(config_lib.FLOAT_HPARAMS)[:6] == ["lambda_inj", "actor_lr", "critic_lr", "alpha_lr", "tau", "discount"]
     for name, ((lo, hi), text) in config_lib.FLOAT_HPARAMS.items():
         assert SETTINGS[name].range == (lo, hi) and SETTINGS[name].help == text
     for table in (config_lib.PUBLISHED_SETTINGS, config_lib.ALGO_SETTINGS):
@@ -61,28 +60,38 @@ def test_tables_are_views_of_the_declarations():
             assert kind in (int, float, str) and isinstance(allowed, tuple) and text == SETTINGS[name].help
     assert set(config_lib.ALGO_SETTINGS) == {n for n in SETTINGS if n.startswith(("jsrl_", "dppo_"))}
     assert config_lib.LEGACY_VALUES == {
-        "adapter": "plain", "latent_critic_input": "codes", "episode_end": "success", "obs_normalization": "none",
-        "discount_mode": "step", "distill_schedule": "per_update", "distill_pairing": "min", "log_std_min": -5.0,
-        "initial_noise_clip": 0.0}
+        "adapter": "plain",
+        "latent_critic_input": "codes",
+        "episode_end": "success",
+        "obs_normalization": "none",
+        "discount_mode": "step",
+        "distill_schedule": "per_update",
+        "distill_pairing": "min",
+        "log_std_min": -5.0,
+        "initial_noise_clip": 0.0,
+    }
     assert set(config_lib.TASK_ADAPTER_FIELDS) == set(tasks.TASKS["lift_mjx"].adapter)
     assert config_lib.PUBLISHED_SETTINGS["adapter"][1] == ("published", "plain")
 
 
-@pytest.mark.parametrize("name, value, message", [
-    ("seeds", 0, "seeds=0 is out of range: allowed [1, 4096]"),
-    ("tau", 2.0, "tau=2.0 is out of range: allowed [0.0, 1.0]"),
-    ("tau", "x", "tau='x' must be a number in [0.0, 1.0]"),
-    ("utd", 1.5, "utd=1.5 must be an integer in [0, 10000]"),
-    ("num_envs", True, "num_envs=True must be an integer in [1, 65536]"),
-    ("jsrl_tolerance", 1.5, "jsrl_tolerance=1.5 is out of range: allowed [0.0, 1.0]"),
-    ("gate_max", 1e9, "gate_max=1000000000.0 is out of range: allowed [0.0, 100.0]"),
-    ("episode_end", "never", "episode_end='never' is not allowed; allowed: ['time_limit', 'success']"),
-    ("eval_mode", "x", "unknown eval mode 'x'; allowed: ['sample', 'mean']"),
-    ("mapper_shared_tokens", 1, "mapper_shared_tokens=1 must be True or False"),
-    ("policy_path", 3, "policy_path=3 must be a path (a string) or None"),
-    ("sweep", (("tau", (5.0,)),), "--sweep tau=5.0 is out of range: allowed [0.0, 1.0]"),
-    ("sweep", (("utd", (1.0,)),), "'utd' is not a sweepable float hyperparameter"),
-])
+@pytest.mark.parametrize(
+    "name, value, message",
+    [
+        ("seeds", 0, "seeds=0 is out of range: allowed [1, 4096]"),
+        ("tau", 2.0, "tau=2.0 is out of range: allowed [0.0, 1.0]"),
+        ("tau", "x", "tau='x' must be a number in [0.0, 1.0]"),
+        ("utd", 1.5, "utd=1.5 must be an integer in [0, 10000]"),
+        ("num_envs", True, "num_envs=True must be an integer in [1, 65536]"),
+        ("jsrl_tolerance", 1.5, "jsrl_tolerance=1.5 is out of range: allowed [0.0, 1.0]"),
+        ("gate_max", 1e9, "gate_max=1000000000.0 is out of range: allowed [0.0, 100.0]"),
+        ("episode_end", "never", "episode_end='never' is not allowed; allowed: ['time_limit', 'success']"),
+        ("eval_mode", "x", "unknown eval mode 'x'; allowed: ['sample', 'mean']"),
+        ("per_token_features", 1, "per_token_features=1 must be True or False"),
+        ("policy_path", 3, "policy_path=3 must be a path (a string) or None"),
+        ("sweep", (("tau", (5.0,)),), "--sweep tau=5.0 is out of range: allowed [0.0, 1.0]"),
+        ("sweep", (("utd", (1.0,)),), "'utd' is not a sweepable float hyperparameter"),
+    ],
+)
 def test_a_bad_value_names_the_field_and_what_is_allowed(name, value, message):
     with pytest.raises(ValueError) as e:
         config_lib.validate(dataclasses.replace(TrainConfig(), **{name: value}))
@@ -91,13 +100,24 @@ def test_a_bad_value_names_the_field_and_what_is_allowed(name, value, message):
 
 def test_flags_derived_from_the_declarations_reach_the_config():
     parse = lambda argv: train.config_from_args(train.build_parser().parse_args(argv))
-    cfg = parse(["--preset=cpu", "--critic-ensemble=3", "--dppo-clip=0.2", "--gate-max=0.5", "--no-checkpoints",
-                 "--resume", "--per-token-features", "--sweep", "tau=0.01,0.02", "--out=/tmp/x"])
-    assert (cfg.critic_ensemble, cfg.dppo_clip, cfg.gate_max, cfg.checkpoints, cfg.resume) == (3, 0.2, 0.5, False,
-                                                                                              True)
-    assert not cfg.mapper_shared_tokens and cfg.sweep == (("tau", (0.01, 0.02)),) and cfg.out == "/tmp/x"
+    cfg = parse(
+        [
+            "--preset=cpu",
+            "--critic-ensemble=3",
+            "--dppo-clip=0.2",
+            "--gate-max=0.5",
+            "--no-checkpoints",
+            "--resume",
+            "--per-token-features",
+            "--sweep",
+            "tau=0.01,0.02",
+            "--out=/tmp/x",
+        ]
+    )
+    assert (cfg.critic_ensemble, cfg.dppo_clip, cfg.gate_max, cfg.checkpoints, cfg.resume) == (3, 0.2, 0.5, False, True)
+    assert cfg.per_token_features and cfg.sweep == (("tau", (0.01, 0.02)),) and cfg.out == "/tmp/x"
     plain = parse([])
-    assert plain.checkpoints and not plain.resume and plain.mapper_shared_tokens and plain.out is None
+    assert plain.checkpoints and not plain.resume and not plain.per_token_features and plain.out is None
     assert plain == config_lib.resolve("lift_mjx", "auto")
 
 
@@ -122,6 +142,6 @@ def test_committed_configs_round_trip_to_the_same_identity():
         saved = json.loads(path.read_text())
         cfg = TrainConfig.from_json(saved["config"])
         again = TrainConfig.from_json(json.loads(json.dumps(cfg.to_json())))
-        assert again == cfg and sweep.config_identity(again) == sweep.config_identity(cfg), path
+        assert again == cfg and driver.config_identity(again) == driver.config_identity(cfg), path
         if saved.get("identity") is not None:
-            assert sweep.identity_matches(saved["identity"], cfg), path
+            assert driver.identity_matches(saved["identity"], cfg), path

@@ -22,8 +22,9 @@ HERE = pathlib.Path(__file__).parent
 
 
 def test_cluster_config_from_env_and_validation():
-    cfg = distributed.ClusterConfig.from_env({"DLSRL_COORDINATOR_ADDRESS": "10.0.0.1:1234",
-                                              "DLSRL_NUM_PROCESSES": "2", "DLSRL_PROCESS_ID": "1"})
+    cfg = distributed.ClusterConfig.from_env(
+        {"DLSRL_COORDINATOR_ADDRESS": "10.0.0.1:1234", "DLSRL_NUM_PROCESSES": "2", "DLSRL_PROCESS_ID": "1"}
+    )
     assert cfg == distributed.ClusterConfig("10.0.0.1:1234", 2, 1)
     assert cfg.is_multi_host
     cfg.validate()
@@ -52,10 +53,15 @@ def test_single_device_plans_and_errors():
 def _run_sharded(case: str) -> dict:
     # the repo root on the path too, so the subprocess imports this checkout (installed or not)
     path = os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH", "")) if p)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
-               JAX_PLATFORMS="cpu", PYTHONPATH=path)
-    proc = subprocess.run([sys.executable, str(HERE / "sharded_run.py"), case], env=env,
-                          capture_output=True, text=True, timeout=1500, cwd=HERE.parent)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu", PYTHONPATH=path)
+    proc = subprocess.run(
+        [sys.executable, str(HERE / "sharded_run.py"), case],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1500,
+        cwd=HERE.parent,
+    )
     assert proc.returncode == 0, proc.stderr[-4000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 

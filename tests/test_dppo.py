@@ -9,25 +9,39 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_loop_toyenv import (
+    interrupted_and_resumed_rows,
+    shared_env,
+    shared_policy,
+    tiny_config,
+    tiny_policy,
+    without_wall_time,
+)
 
 import train
 from configs import train as config_lib
+from dlsrl_jax import driver
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
-from dlsrl_jax import sweep
 from dlsrl_jax.algos import denoising_mdp as mdp_lib
 from dlsrl_jax.algos import dppo
 from dlsrl_jax.algos.hparams import hparams_from_dict, stack_hparams
 from dlsrl_jax.generator import normalizer
-from test_loop_toyenv import (interrupted_and_resumed_rows, shared_env, shared_policy, tiny_config,
-                              tiny_policy, without_wall_time)
 
 FT = 3  # fine-tuned steps K' of the 20 DDPM steps of the toy policy
 
 
 def dppo_config(**overrides):
-    base = dict(algo="dppo", initial_random_iterations=0, dppo_ft_steps=FT, dppo_rollout_steps=2,
-                dppo_epochs=2, batch_size=4, actor_lr=1e-3, critic_lr=1e-3)
+    base = dict(
+        algo="dppo",
+        initial_rollout_iterations=0,
+        dppo_ft_steps=FT,
+        dppo_rollout_steps=2,
+        dppo_epochs=2,
+        batch_size=4,
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+    )
     return tiny_config(**{**base, **overrides})
 
 
@@ -57,8 +71,11 @@ def test_denoising_step_logprob_is_the_gaussian_with_the_clipped_std(mdp):
     @jax.jit
     def logp_and_means(obs_n, chain):
         means = [mdp_lib.step_mean(net, mdp, obs_n, chain[:, j], jnp.full((b,), ks[j])) for j in range(FT)]
-        return mdp_lib.chain_logprobs(net, mdp, obs_n, chain), jnp.stack(means, axis=1), \
-            mdp_lib.step_std(mdp, jnp.arange(20), 0.1)
+        return (
+            mdp_lib.chain_logprobs(net, mdp, obs_n, chain),
+            jnp.stack(means, axis=1),
+            mdp_lib.step_std(mdp, jnp.arange(20), 0.1),
+        )
 
     logp, means, stds = (np.asarray(x) for x in logp_and_means(obs_n, chain))
     sigma = _cosine_posterior_std(20)
@@ -66,8 +83,11 @@ def test_denoising_step_logprob_is_the_gaussian_with_the_clipped_std(mdp):
     np.testing.assert_allclose(stds[:, 0, 0], np.maximum(sigma, 0.1), rtol=1e-5)
     for j, k in enumerate(range(FT - 1, -1, -1)):
         std = max(sigma[k], 0.1)
-        want = -0.5 * ((np.asarray(chain[:, j + 1]) - means[:, j]) / std) ** 2 - math.log(std) \
+        want = (
+            -0.5 * ((np.asarray(chain[:, j + 1]) - means[:, j]) / std) ** 2
+            - math.log(std)
             - 0.5 * math.log(2 * math.pi)
+        )
         np.testing.assert_allclose(logp[:, j], want, rtol=1e-4, atol=1e-4)
 
 
@@ -82,8 +102,9 @@ def test_frozen_steps_get_no_gradient_and_theta_does(mdp):
         at_base = mdp_lib.sample_chain(net, net, mdp, obs_n, key)[1]
         moved = mdp_lib.sample_chain(net, theta, mdp, obs_n, key)[1]
         grad_phi = jax.grad(lambda phi: jnp.sum(mdp_lib.sample_chain(phi, theta, mdp, obs_n, key)[0]))(net)
-        grad_theta = jax.grad(lambda t: jnp.sum(dppo.reduce_logprobs(
-            mdp_lib.chain_logprobs(t, mdp, obs_n, moved))))(theta)
+        grad_theta = jax.grad(lambda t: jnp.sum(dppo.reduce_logprobs(mdp_lib.chain_logprobs(t, mdp, obs_n, moved))))(
+            theta
+        )
         return at_base, moved, grad_phi, grad_theta
 
     at_base, moved, grad_phi, grad_theta = run(theta)
@@ -112,17 +133,32 @@ def first_round():
     rows = cfg.dppo_rollout_steps * cfg.num_envs
     obs, next_obs = jax.random.uniform(jax.random.PRNGKey(1), (2, rows, 6), minval=-1.0, maxval=1.0)
     ppo, mdp = dppo.ppo_spec(cfg), dppo.denoising_mdp(cfg, policy)
-    state = loop_lib.TrainState(params=params, opt=opt, buffer=buffer, env_state=None, key=None,
-                                iteration=jnp.int32(0), env_steps=jnp.int32(0), updates=jnp.int32(0),
-                                nonfinite_iteration=jnp.int32(-1))
+    state = loop_lib.TrainState(
+        params=params,
+        opt=opt,
+        buffer=buffer,
+        env_state=None,
+        key=None,
+        iteration=jnp.int32(0),
+        env_steps=jnp.int32(0),
+        updates=jnp.int32(0),
+        nonfinite_iteration=jnp.int32(-1),
+    )
 
     @jax.jit
     def sample_round(state, key):
         _, chain = dppo.chain_actions(state, policy.params, mdp, obs, key)
         ended = (jnp.arange(rows) % 3 == 0).astype(jnp.float32)
-        data = dict(obs=obs, next_obs=next_obs, chain=chain, reward=-4.0 + 3.0 * ended,
-                    discount_steps=jnp.full((rows,), 4.0), terminal=ended, done=ended,
-                    actions=jnp.zeros((rows, 4, 7)))
+        data = dict(
+            obs=obs,
+            next_obs=next_obs,
+            chain=chain,
+            reward=-4.0 + 3.0 * ended,
+            discount_steps=jnp.full((rows,), 4.0),
+            terminal=ended,
+            done=ended,
+            actions=jnp.zeros((rows, 4, 7)),
+        )
         state = state.replace(buffer=state.buffer.replace(data=data))
         return dppo.round_data(state, hp, policy.params, mdp, ppo, dppo.value_net_for(cfg), cfg.num_envs)
 
@@ -140,8 +176,9 @@ def test_finetuned_params_start_as_the_base_policys_and_reproduce_its_ddpm_actio
     @jax.jit
     def both(key):
         agent, _ = dppo.chain_actions(state.replace(params=init_params), policy.params, mdp, obs, key)
-        base_x0, _ = mdp_lib.sample_chain(policy.params["net"], policy.params["net"], mdp,
-                                          normalizer.normalize_obs(stats, obs), key)
+        base_x0, _ = mdp_lib.sample_chain(
+            policy.params["net"], policy.params["net"], mdp, normalizer.normalize_obs(stats, obs), key
+        )
         return agent, jnp.clip(normalizer.unnormalize_actions(stats, base_x0), -1.0, 1.0)
 
     agent, base = both(jax.random.PRNGKey(7))
@@ -150,7 +187,7 @@ def test_finetuned_params_start_as_the_base_policys_and_reproduce_its_ddpm_actio
 
 def test_at_the_first_update_the_ratio_is_one_and_clipping_is_inactive(first_round):
     _, _, _, state, data, ppo, mdp, _ = first_round
-    batch = jax.tree.map(lambda x: x[:ppo.minibatch], data)
+    batch = jax.tree.map(lambda x: x[: ppo.minibatch], data)
     loss, aux = jax.jit(lambda a, b: dppo.policy_loss(a, mdp, ppo, b))(state.params.actor, batch)
     assert float(aux["ratio_mean"]) == pytest.approx(1.0, abs=1e-5)
     assert float(aux["approx_kl"]) == pytest.approx(0.0, abs=1e-6) and float(aux["clip_fraction"]) == 0.0
@@ -163,7 +200,7 @@ def test_a_minibatch_split_into_chunks_gets_the_same_update(first_round):
     minibatch) equal the one-pass gradients, so the params after a minibatch step agree."""
     cfg, _, hp, state, data, ppo, mdp, _ = first_round
     value_net = dppo.value_net_for(cfg)
-    batch = jax.tree.map(lambda x: x[:ppo.minibatch], data)
+    batch = jax.tree.map(lambda x: x[: ppo.minibatch], data)
     batch = {**batch, "advantage": batch["advantage"] + jnp.arange(ppo.minibatch, dtype=jnp.float32)}
     carry = (state.params, state.opt, jnp.zeros((), bool), jnp.zeros((), jnp.int32))
 
@@ -188,7 +225,7 @@ def test_clip_grows_from_base_to_clip_and_advantages_are_discounted_over_denoisi
     clip = dppo.clip_coefficients(ppo, 10)
     assert clip[0] == pytest.approx(0.001) and clip[-1] == pytest.approx(0.01) and np.all(np.diff(clip) > 0)
     discount = dppo.denoising_discounts(ppo, 10)
-    assert discount[-1] == 1.0 and discount[0] == pytest.approx(0.99 ** 9)
+    assert discount[-1] == 1.0 and discount[0] == pytest.approx(0.99**9)
 
 
 def test_gae_cuts_at_episode_ends_and_bootstraps_time_limits():
@@ -201,8 +238,9 @@ def test_gae_cuts_at_episode_ends_and_bootstraps_time_limits():
     np.testing.assert_allclose(np.asarray(adv[:, 0]), [deltas[0] + 0.5 * deltas[1], deltas[1], deltas[2]])
     np.testing.assert_allclose(np.asarray(ret), np.asarray(adv + v))
     # a terminal row (success) does not bootstrap
-    adv_t, _ = dppo.gae(r, 0.5 * ones, jnp.array([[0.0], [1.0], [0.0]]), jnp.array([[0.0], [1.0], [0.0]]),
-                        v, v_next, 1.0)
+    adv_t, _ = dppo.gae(
+        r, 0.5 * ones, jnp.array([[0.0], [1.0], [0.0]]), jnp.array([[0.0], [1.0], [0.0]]), v, v_next, 1.0
+    )
     assert float(adv_t[1, 0]) == -1 - 2
 
 
@@ -214,7 +252,7 @@ def test_gae_cuts_at_episode_ends_and_bootstraps_time_limits():
 @pytest.fixture(scope="module")
 def dppo_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("dppo")
-    return out, sweep.run_training(dppo_config(), shared_env(), shared_policy(), out, progress=False)
+    return out, driver.run_training(dppo_config(), shared_env(), shared_policy(), out, progress=False)
 
 
 def test_run_updates_per_round_leaves_the_base_policy_alone_and_resumes_exactly(dppo_run, tmp_path):
@@ -233,8 +271,10 @@ def test_run_updates_per_round_leaves_the_base_policy_alone_and_resumes_exactly(
     for a, b in zip(jax.tree.leaves(shared_policy().params), jax.tree.leaves(fresh.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # phi as built: never trained
     # theta, the agent's copy, moved in its first round already (the best checkpoint is at least that)
-    assert any(not np.array_equal(np.asarray(a), np.asarray(b))
-               for a, b in zip(jax.tree.leaves(best.actor), jax.tree.leaves(fresh.params["net"])))
+    assert any(
+        not np.array_equal(np.asarray(a), np.asarray(b))
+        for a, b in zip(jax.tree.leaves(best.actor), jax.tree.leaves(fresh.params["net"]))
+    )
     assert interrupted_and_resumed_rows(dppo_config(), tmp_path) == without_wall_time(rows)
 
 
@@ -253,8 +293,13 @@ def test_dppo_is_for_diffusion_policies_and_checks_its_settings(capsys):
     gpu = config_lib.resolve("lift_mjx", "gpu", algo="dppo")
     cpu = config_lib.resolve("lift_mjx", "cpu", algo="dppo")
     assert (gpu.num_envs, gpu.dppo_rollout_steps, gpu.batch_size, gpu.dppo_epochs, gpu.actor_lr) == (
-        50, 300, 7500, 10, 1e-5)
-    assert cpu.initial_random_iterations == 0 and cpu.num_envs * cpu.dppo_rollout_steps >= cpu.batch_size
+        50,
+        300,
+        7500,
+        10,
+        1e-5,
+    )
+    assert cpu.initial_rollout_iterations == 0 and cpu.num_envs * cpu.dppo_rollout_steps >= cpu.batch_size
     assert gpu.eval_mode == cpu.eval_mode == "mean"
 
 
@@ -262,9 +307,23 @@ def test_dppo_is_for_diffusion_policies_and_checks_its_settings(capsys):
 def test_learns_on_the_toy_task(tmp_path):
     """Fine-tuning the random toy generator through its last denoising steps lifts success."""
     # PPO needs many rounds; a larger clip than DPPO's 0.01 lets a random generator move in 48 rounds
-    cfg = dppo_config(steps=49152, eval_every=8192, eval_episodes=64, num_envs=32, dppo_rollout_steps=8,
-                      batch_size=64, dppo_epochs=10, dppo_ft_steps=10, hidden_width=64, hidden_layers=3,
-                      actor_lr=1e-3, critic_lr=1e-3, dppo_clip=0.2, dppo_clip_base=0.1, checkpoints=False)
-    rows = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
+    cfg = dppo_config(
+        steps=49152,
+        eval_every=8192,
+        eval_episodes=64,
+        num_envs=32,
+        dppo_rollout_steps=8,
+        batch_size=64,
+        dppo_epochs=10,
+        dppo_ft_steps=10,
+        hidden_width=64,
+        hidden_layers=3,
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        dppo_clip=0.2,
+        dppo_clip_base=0.1,
+        checkpoints=False,
+    )
+    rows = driver.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
     base, final = rows[0]["success_rate"], max(r["success_rate"] for r in rows[-2:])
     assert final >= base + 0.2, [r["success_rate"] for r in rows]

@@ -6,11 +6,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 from dlsrl_jax import episodes as ep
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax.algos.hparams import stack_hparams
-from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 H = 4
 
@@ -89,13 +89,19 @@ def test_base_policy_is_paired_across_algorithms_and_training_seeds(two_programs
     # per-agent episodes of one training seed (the layout training runs pass, so these calls share
     # test_loop's compiled evaluation and its no-recompilation count holds in a whole-suite run)
     episodes = loop_lib.commit_to_device(ep.agent_episodes(11, [0], 6, 4))
-    results = [jax.device_get(p.evaluate_base(s, h, shared_policy().params, episodes))
-               for p, s, h in two_programs.values()]
+    results = [
+        jax.device_get(p.evaluate_base(s, h, shared_policy().params, episodes)) for p, s, h in two_programs.values()
+    ]
     for key in ("success", "length"):
         np.testing.assert_array_equal(results[0][key], results[1][key])
-    other_seed = jax.device_get(two_programs["dsrl"][0].evaluate_base(
-        two_programs["dsrl"][1], two_programs["dsrl"][2], shared_policy().params,
-        loop_lib.commit_to_device(ep.agent_episodes(12, [0], 6, 4))))
+    other_seed = jax.device_get(
+        two_programs["dsrl"][0].evaluate_base(
+            two_programs["dsrl"][1],
+            two_programs["dsrl"][2],
+            shared_policy().params,
+            loop_lib.commit_to_device(ep.agent_episodes(12, [0], 6, 4)),
+        )
+    )
     assert not np.array_equal(other_seed["length"], results[0]["length"])
 
 
@@ -113,8 +119,14 @@ def test_an_episode_does_not_depend_on_its_batch(two_programs):
     np.testing.assert_array_equal(a[:6], b[:6])
     assert len(set(a.tolist())) > 2  # the outcomes do depend on the keys
     programs, states, hp = two_programs["dlsrl"]
-    agent = [np.asarray(programs.evaluate(states, hp, shared_policy().params, loop_lib.commit_to_device(
-        ep.agent_episodes(5, [0], n_r, n_s)))["length"]) for n_r, n_s in ((6, 4), (8, 2))]
+    agent = [
+        np.asarray(
+            programs.evaluate(
+                states, hp, shared_policy().params, loop_lib.commit_to_device(ep.agent_episodes(5, [0], n_r, n_s))
+            )["length"]
+        )
+        for n_r, n_s in ((6, 4), (8, 2))
+    ]
     np.testing.assert_array_equal(agent[0][:, :6], agent[1][:, :6])
 
 
@@ -143,7 +155,8 @@ def test_per_agent_episodes_evaluate_each_agent_on_its_own(two_programs):
     params = shared_policy().params
     mine = ep.evaluation_episodes(11, 6, 4, training_seed=3)
     alone = jax.device_get(programs.evaluate_base(states, hp, params, loop_lib.commit_to_device(mine)))
-    stacked = jax.device_get(programs.evaluate_base(
-        states, hp, params, loop_lib.commit_to_device(ep.agent_episodes(11, [3], 6, 4))))
+    stacked = jax.device_get(
+        programs.evaluate_base(states, hp, params, loop_lib.commit_to_device(ep.agent_episodes(11, [3], 6, 4)))
+    )
     for key in ("success", "length"):
         np.testing.assert_array_equal(alone[key], stacked[key])

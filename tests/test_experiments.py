@@ -11,44 +11,75 @@ import sys
 
 import numpy as np
 import pytest
+from test_loop_toyenv import shared_env, shared_policy
 
 from configs import experiments as exp_cfg
 from configs import train as config_lib
-from configs.train import TrainConfig
+from dlsrl_jax import driver
 from dlsrl_jax import io as io_lib
-from dlsrl_jax import sweep
 from dlsrl_jax.experiments import cli, outputs, runner
 from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
-from test_loop_toyenv import shared_env, shared_policy
 
 # A scale whose runs are test_loop's tiny_config (same compiled programs): 3 intervals of 32 env steps.
 TINY = exp_cfg.Scale(
-    "tiny", "cpu", seeds=2, agents_per_program=1, budget_fractions=(0.5, 1.0),
-    overrides=(("steps", 96), ("eval_every", 32), ("eval_episodes", 6), ("selection_episodes", 4),
-               ("num_envs", 4), ("utd", 2), ("batch_size", 8), ("buffer_size", 256),
-               ("initial_random_iterations", 2), ("hidden_width", 16), ("hidden_layers", 1),
-               ("mapper_width", 8), ("u_dim", 4), ("latent_regulariser", "entropy"),
-               ("actor_delay_updates", 0)))
+    "tiny",
+    "cpu",
+    seeds=2,
+    agents_per_program=1,
+    budget_fractions=(0.5, 1.0),
+    overrides=(
+        ("steps", 96),
+        ("eval_every", 32),
+        ("eval_episodes", 6),
+        ("selection_episodes", 4),
+        ("num_envs", 4),
+        ("utd", 2),
+        ("batch_size", 8),
+        ("buffer_size", 256),
+        ("initial_rollout_iterations", 2),
+        ("hidden_width", 16),
+        ("hidden_layers", 1),
+        ("mapper_width", 8),
+        ("u_dim", 4),
+        ("latent_regulariser", "entropy"),
+        ("actor_delay_updates", 0),
+    ),
+)
 TOY = runner.Loaders(env=lambda name: shared_env(), policy=lambda cfg: shared_policy())
 
 
 def _plan(out: pathlib.Path, name="fig4", methods=("base", "dsrl", "dlsrl"), seeds=2):
-    return plan_lib.make_plan(exp_cfg.EXPERIMENTS[name], TINY, out, envs=("lift_mjx",), methods=list(methods),
-                              seeds=seeds, eval_seed=0)
+    return plan_lib.make_plan(
+        exp_cfg.EXPERIMENTS[name], TINY, out, envs=("lift_mjx",), methods=list(methods), seeds=seeds, eval_seed=0
+    )
 
 
 def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
-    fig7 = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig7"], exp_cfg.SCALES["cpu"], tmp_path, envs=("lift_mjx",),
-                              methods=["base", "dlsrl_lambda"], seeds=3, eval_seed=0)
+    fig7 = plan_lib.make_plan(
+        exp_cfg.EXPERIMENTS["fig7"],
+        exp_cfg.SCALES["cpu"],
+        tmp_path,
+        envs=("lift_mjx",),
+        methods=["base", "dlsrl_lambda"],
+        seeds=3,
+        eval_seed=0,
+    )
     # the lambda grid (4 values) x one seed per program (the cpu scale's one agent per program is
     # at least a seed: a program holds one seed's whole grid)
     assert [r.label for r in fig7] == ["lift_mjx base"] + [f"lift_mjx dlsrl_lambda seed {s}" for s in range(3)]
     # the base policy is evaluated on every seed's episodes: 3 agents
     assert [r.num_agents for r in fig7] == [3, 4, 4, 4] and fig7[1].work == 4 * 80_000
     assert dict(fig7[1].config.sweep)["lambda_inj"] == (0.0, 0.03, 0.06, 0.09)
-    gpu = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig7"], exp_cfg.SCALES["gpu"], tmp_path, envs=("can_mjx",),
-                             methods=["dlsrl_lambda"], seeds=5, eval_seed=0)
+    gpu = plan_lib.make_plan(
+        exp_cfg.EXPERIMENTS["fig7"],
+        exp_cfg.SCALES["gpu"],
+        tmp_path,
+        envs=("can_mjx",),
+        methods=["dlsrl_lambda"],
+        seeds=5,
+        eval_seed=0,
+    )
     assert len(gpu) == 1 and gpu[0].num_agents == 20 and gpu[0].config.num_envs == 50
     assert plan_lib.seed_groups(5, 1, 2) == [(0, 1), (2, 3), (4,)]
     ok, missing = plan_lib.available_methods(exp_cfg.EXPERIMENTS["fig4"])
@@ -72,53 +103,93 @@ def test_departures_add_one_earlier_departure_each(tmp_path):
     """Each departures arm is the authors' settings (the cpu preset) with its named fields changed, nothing else."""
     cpu = exp_cfg.SCALES["cpu"]
     experiment = exp_cfg.EXPERIMENTS["departures"]
-    plan = {r.method: r.config for r in plan_lib.make_plan(
-        experiment, cpu, tmp_path, envs=("lift_mjx",), methods=list(experiment.methods), seeds=3, eval_seed=0)}
+    plan = {
+        r.method: r.config
+        for r in plan_lib.make_plan(
+            experiment, cpu, tmp_path, envs=("lift_mjx",), methods=list(experiment.methods), seeds=3, eval_seed=0
+        )
+    }
     faithful = plan["dlsrl"]
     assert faithful.steps == 80_000 and faithful.eval_every == 20_000  # the whole budget, not 40k
     assert (faithful.adapter, faithful.latent_regulariser, faithful.tau, faithful.actor_delay_updates) == (
-        "published", "entropy", 0.005, 0)
-    assert faithful == dataclasses.replace(config_lib.resolve("lift_mjx", "cpu", algo="dlsrl", seed=faithful.seed,
-                                                              out=faithful.out, checkpoints=True))
-    added = {"dlsrl_prior_kl": {"latent_regulariser": "prior_kl", "target_kl": 1.2},
-             "dlsrl_tau_0.05": {"tau": 0.05}, "dlsrl_critic_warmup": {"actor_delay_updates": 1000},
-             "dlsrl_plain_tanh": {"adapter": "plain", "mapper_bound": "tanh", "lambda_inj": 0.005}}
+        "published",
+        "entropy",
+        0.005,
+        0,
+    )
+    assert faithful == dataclasses.replace(
+        config_lib.resolve("lift_mjx", "cpu", algo="dlsrl", seed=faithful.seed, out=faithful.out, checkpoints=True)
+    )
+    added = {
+        "dlsrl_prior_kl": {"latent_regulariser": "prior_kl", "target_kl": 1.2},
+        "dlsrl_tau_0.05": {"tau": 0.05},
+        "dlsrl_critic_warmup": {"actor_delay_updates": 1000},
+        "dlsrl_plain_tanh": {"adapter": "plain", "mapper_bound": "tanh", "lambda_inj": 0.005},
+    }
     for name, fields in added.items():
-        changed = {f.name: getattr(plan[name], f.name) for f in dataclasses.fields(faithful)
-                   if getattr(plan[name], f.name) != getattr(faithful, f.name) and f.name != "out"}
+        changed = {
+            f.name: getattr(plan[name], f.name)
+            for f in dataclasses.fields(faithful)
+            if getattr(plan[name], f.name) != getattr(faithful, f.name) and f.name != "out"
+        }
         assert changed == fields, name
     # the earlier study runs on the earlier preset, at its 40k budget
-    plain = {r.method: r.config for r in plan_lib.make_plan(
-        exp_cfg.EXPERIMENTS["departures_plain"], exp_cfg.SCALES["cpu_plain"], tmp_path, envs=("lift_mjx",),
-        methods=["dlsrl", "dlsrl_tau"], seeds=3, eval_seed=0)}
+    plain = {
+        r.method: r.config
+        for r in plan_lib.make_plan(
+            exp_cfg.EXPERIMENTS["departures_plain"],
+            exp_cfg.SCALES["cpu_plain"],
+            tmp_path,
+            envs=("lift_mjx",),
+            methods=["dlsrl", "dlsrl_tau"],
+            seeds=3,
+            eval_seed=0,
+        )
+    }
     assert plain["dlsrl"].steps == 40_000 and plain["dlsrl"].adapter == "plain" and plain["dlsrl"].tau == 0.05
     assert plain["dlsrl_tau"].tau == 0.005
 
 
 def test_plans_keep_the_seed_groups_already_on_disk(tmp_path):
     """A task run one seed per program is resumed and reported as such by a command with another grouping."""
-    one_per_program = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",),
-                                         methods=["dsrl"], seeds=3, eval_seed=0, agents_per_program=1)
+    one_per_program = plan_lib.make_plan(
+        exp_cfg.EXPERIMENTS["fig4"],
+        TINY,
+        tmp_path,
+        envs=("lift_mjx",),
+        methods=["dsrl"],
+        seeds=3,
+        eval_seed=0,
+        agents_per_program=1,
+    )
     assert [r.seeds for r in one_per_program] == [(0,), (1,), (2,)]
     _fake_run(one_per_program[0], done=True)
     _fake_run(one_per_program[2], done=False)
     # seeds 0 and 2 keep their folders; seed 1, on no disk yet, is grouped by this command's 4 per program
-    later = plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",),
-                               methods=["dsrl"], seeds=3, eval_seed=0, agents_per_program=4)
+    later = plan_lib.make_plan(
+        exp_cfg.EXPERIMENTS["fig4"],
+        TINY,
+        tmp_path,
+        envs=("lift_mjx",),
+        methods=["dsrl"],
+        seeds=3,
+        eval_seed=0,
+        agents_per_program=4,
+    )
     assert [r.seeds for r in later] == [(0,), (1,), (2,)]
     assert [plan_lib.run_status(r) for r in later] == ["done", "fresh", "fresh"]
     assert plan_lib.seed_groups(5, 1, 4, skip=frozenset({2})) == [(0, 1), (3, 4)]
     (tmp_path / "lift_mjx" / "dsrl" / "seeds=0-1").mkdir()
     (tmp_path / "lift_mjx" / "dsrl" / "seeds=0-1" / "config.json").write_text("{}")
     with pytest.raises(plan_lib.ExperimentMismatchError, match="overlapping seed groups"):
-        plan_lib.make_plan(exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",),
-                           methods=["dsrl"], seeds=3, eval_seed=0)
+        plan_lib.make_plan(
+            exp_cfg.EXPERIMENTS["fig4"], TINY, tmp_path, envs=("lift_mjx",), methods=["dsrl"], seeds=3, eval_seed=0
+        )
 
 
 def _fake_run(run: plan_lib.PlannedRun, done: bool, identity_of=None):
     run.directory.mkdir(parents=True, exist_ok=True)
-    io_lib.write_json(run.directory / "config.json",
-                      {"identity": sweep.config_identity(identity_of or run.config)})
+    io_lib.write_json(run.directory / "config.json", {"identity": driver.config_identity(identity_of or run.config)})
     if done:
         plan_lib.mark_done(run, 1.0)
 
@@ -176,15 +247,24 @@ def test_a_run_another_live_process_holds_is_left_to_it(tmp_path):
     assert not lock_lib.lock_path(plan[0].directory).exists()
 
 
-def _write_synthetic(run: plan_lib.PlannedRun, success_by_step: dict[int, float], episodes: int = 10,
-                     selection_by_step: dict[int, float] | None = None, done: bool = True):
+def _write_synthetic(
+    run: plan_lib.PlannedRun,
+    success_by_step: dict[int, float],
+    episodes: int = 10,
+    selection_by_step: dict[int, float] | None = None,
+    done: bool = True,
+):
     """metrics.jsonl of every agent of a run: the first k of the episodes succeed (k = rate x episodes)."""
     _fake_run(run, done=done)
-    for agent in sweep.enumerate_agents(run.config, run.directory):
+    for agent in driver.enumerate_agents(run.config, run.directory):
         for steps, rate in success_by_step.items():
             k = int(round(rate * episodes))
-            row = dict(env_steps=steps, reporting_success=[1] * k + [0] * (episodes - k),
-                       reporting_length=[50] * k + [300] * (episodes - k), success_rate=k / episodes)
+            row = dict(
+                env_steps=steps,
+                reporting_success=[1] * k + [0] * (episodes - k),
+                reporting_length=[50] * k + [300] * (episodes - k),
+                success_rate=k / episodes,
+            )
             if selection_by_step is not None:
                 j = int(round(selection_by_step[steps] * 5))
                 row["selection_success"] = [1] * j + [0] * (5 - j)
@@ -275,15 +355,21 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     argv = ["fig4", "--scale=tiny", "--env=lift_mjx", "--methods=base,dlsrl", f"--out={out}", "--no-progress"]
     plan = cli.make_plan(cli.setup_from_args(cli.build_parser().parse_args(argv)))
     # stop the dlsrl seed-1 run after one interval, as a killed process would
-    sweep.run_training(dataclasses.replace(plan[-1].config, resume=False), shared_env(), shared_policy(),
-                       plan[-1].directory, progress=False, stop_after_intervals=1)
+    driver.run_training(
+        dataclasses.replace(plan[-1].config, resume=False),
+        shared_env(),
+        shared_policy(),
+        plan[-1].directory,
+        progress=False,
+        stop_after_intervals=1,
+    )
     assert cli.main(argv, loaders=TOY) == 0
     printed = capsys.readouterr().out
     assert "dlsrl seed 1: resumed" in printed and "dlsrl seed 0: ran" in printed
     firsts: dict[int, set] = {}
     for r in plan:
         assert (r.directory / plan_lib.DONE_FILE).exists()
-        for agent in sweep.enumerate_agents(r.config, r.directory):
+        for agent in driver.enumerate_agents(r.config, r.directory):
             rows = io_lib.read_metrics(agent.directory / "metrics.jsonl")
             assert [x["env_steps"] for x in rows] == ([0] if r.config.algo == "base" else [0, 32, 64, 96])
             firsts.setdefault(agent.seed, set()).add(tuple(rows[0]["reporting_length"]))
@@ -304,13 +390,17 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
 
 
 def test_bad_commands_are_clear_errors(capsys):
-    for argv, message in ((["fig5"], "unknown experiment 'fig5'; allowed: ['departures', 'departures_plain', 'fig4', 'fig6', 'fig7', "
-                                       "'table1']"),
-                          (["departures", "--scale=gpu"], "departures does not run at --scale=gpu; allowed: ['cpu', 'smoke']"),
-                          (["fig4", "--scale=tpu"], "unknown scale 'tpu'"),
-                          (["fig4", "--seeds=0"], "--seeds=0 is out of range: allowed [1, 100]"),
-                          (["fig4", "--env=kitchen"], "unknown task (--env) 'kitchen'"),
-                          (["fig6", "--methods=dsrl"], "'dsrl' is not a method of fig6")):
+    for argv, message in (
+        (
+            ["fig5"],
+            "unknown experiment 'fig5'; allowed: ['departures', 'departures_plain', 'fig4', 'fig6', 'fig7', 'table1']",
+        ),
+        (["departures", "--scale=gpu"], "departures does not run at --scale=gpu; allowed: ['cpu', 'smoke']"),
+        (["fig4", "--scale=tpu"], "unknown scale 'tpu'"),
+        (["fig4", "--seeds=0"], "--seeds=0 is out of range: allowed [1, 100]"),
+        (["fig4", "--env=kitchen"], "unknown task (--env) 'kitchen'"),
+        (["fig6", "--methods=dsrl"], "'dsrl' is not a method of fig6"),
+    ):
         with pytest.raises(SystemExit) as e:
             cli.main(argv + ["--plan"])
         assert e.value.code == 2 and message in capsys.readouterr().err
@@ -372,15 +462,19 @@ def test_smoke_scale_on_lift(tmp_path):
 def test_figure_title_fits_a_one_panel_figure(tmp_path, monkeypatch):
     """fig6's one-panel figure once cut its title at both edges; the title now wraps inside the figure."""
     import matplotlib.pyplot as plt
+
     from dlsrl_jax import report
 
     figures = []
     monkeypatch.setattr(plt, "close", figures.append)  # keep the figure to measure it
     title = "Fig. 6: representation modulation alone (DLSRL-Rep) on Can (cpu scale)"
-    panel = dict(title="can_mjx", base=0.2, curves=[dict(label="dlsrl_rep", steps=[0, 1], mean=[0.2, 0.1],
-                                                         low=[0.1, 0.0], high=[0.3, 0.2], seeds=3)])
+    panel = dict(
+        title="can_mjx",
+        base=0.2,
+        curves=[dict(label="dlsrl_rep", steps=[0, 1], mean=[0.2, 0.1], low=[0.1, 0.0], high=[0.3, 0.2], seeds=3)],
+    )
     report.plot_experiment([panel], tmp_path / "fig.png", title=title)
-    fig, = figures
+    (fig,) = figures
     box = fig._suptitle.get_window_extent(fig.canvas.get_renderer())
     assert 0 <= box.x0 and box.x1 <= fig.bbox.width and box.y1 <= fig.bbox.height
     assert fig._suptitle.get_text().replace("\n", " ") == title  # wrapped at spaces, nothing dropped

@@ -11,8 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dlsrl_jax.generator import CheckpointError, init_policy, load, load_policy, save_policy
-from dlsrl_jax.generator import flow, normalizer
+from dlsrl_jax.generator import CheckpointError, flow, init_policy, load, load_policy, normalizer, save_policy
 from dlsrl_jax.generator.transformer import NUM_CONTEXT_TOKENS, transformer_hidden_states
 
 OBS_DIM, BATCH = 5, 3
@@ -22,11 +21,11 @@ SMALL = dict(width=32, num_blocks=3, num_heads=2, mlp_ratio=2, time_embed_dim=16
 def _with_random_head(policy, key):
     """Untrained nets have a zero output head; give it weights so outputs depend on inputs."""
     net = dict(policy.params["net"])
-    net["head"] = {"kernel": 0.5 * jax.random.normal(key, net["head"]["kernel"].shape),
-                   "bias": net["head"]["bias"]}
+    net["head"] = {"kernel": 0.5 * jax.random.normal(key, net["head"]["kernel"].shape), "bias": net["head"]["bias"]}
     stats = normalizer.fit_normalizer(
         np.random.default_rng(0).normal(size=(50, OBS_DIM)) * 3.0 + 1.0,
-        np.random.default_rng(1).uniform(-0.7, 0.5, size=(50, 7)))
+        np.random.default_rng(1).uniform(-0.7, 0.5, size=(50, 7)),
+    )
     stats = {k: jnp.asarray(v) for k, v in stats.items()}
     return dataclasses.replace(policy, params={"net": net, "normalizer": stats})
 
@@ -71,9 +70,10 @@ def test_zero_delta_is_bitwise_plain(policy, sample_fn, inputs):
     zero = sample_fn(policy.params, obs, z, jnp.zeros((BATCH, 4, SMALL["width"])))
     assert jnp.array_equal(plain, zero)
     # Un-jitted path too.
-    assert jnp.array_equal(policy.sample(policy.params, obs, z),
-                           policy.sample(policy.params, obs, z, jnp.zeros_like(
-                               jnp.zeros((BATCH, 4, SMALL["width"])))))
+    assert jnp.array_equal(
+        policy.sample(policy.params, obs, z),
+        policy.sample(policy.params, obs, z, jnp.zeros_like(jnp.zeros((BATCH, 4, SMALL["width"])))),
+    )
 
 
 def test_injection_changes_actions_and_mask_zero_disables(policy, sample_fn, inputs):
@@ -86,8 +86,7 @@ def test_injection_changes_actions_and_mask_zero_disables(policy, sample_fn, inp
 
 
 def _hidden(policy, obs, x, t, delta=None, mask=None):
-    return transformer_hidden_states(policy.params["net"], policy.config.net, obs, x, t, delta,
-                                     mask, return_all=True)
+    return transformer_hidden_states(policy.params["net"], policy.config.net, obs, x, t, delta, mask, return_all=True)
 
 
 def test_injection_touches_action_tokens_only(policy, inputs):
@@ -131,8 +130,7 @@ def test_sampling_deterministic_and_vmappable(policy, sample_fn, inputs):
     other = sample_fn(policy.params, obs, z + 1.0, delta)
     assert float(jnp.max(jnp.abs(other - a1))) > 1e-4
     # vmap over an extra leading axis (e.g. seeds) agrees with the batched call.
-    per_row = jax.vmap(lambda o, zz, d: policy.sample(policy.params, o[None], zz[None],
-                                                       d[None])[0])(obs, z, delta)
+    per_row = jax.vmap(lambda o, zz, d: policy.sample(policy.params, o[None], zz[None], d[None])[0])(obs, z, delta)
     np.testing.assert_allclose(per_row, a1, atol=1e-5)
 
 
@@ -176,18 +174,20 @@ def test_ddim_single_step_is_clipped_x0(inputs):
 def test_checkpoint_round_trip(policy, sample_fn, inputs, tmp_path):
     obs, z, delta = inputs
     # Checkpoints store the net in bfloat16: a bf16-representable policy round-trips exactly.
-    net = jax.tree_util.tree_map(lambda x: x.astype(jnp.bfloat16).astype(jnp.float32),
-                                 policy.params["net"])
-    rounded = dataclasses.replace(policy, params={"net": net,
-                                                  "normalizer": policy.params["normalizer"]},
-                                  metadata={"eval": {"success_rate": 0.5}, "note": "test"})
+    net = jax.tree_util.tree_map(lambda x: x.astype(jnp.bfloat16).astype(jnp.float32), policy.params["net"])
+    rounded = dataclasses.replace(
+        policy,
+        params={"net": net, "normalizer": policy.params["normalizer"]},
+        metadata={"eval": {"success_rate": 0.5}, "note": "test"},
+    )
     path = save_policy(rounded, tmp_path / f"lift_mjx_{policy.kind}")
     restored = load_policy(path)
     assert restored.config == rounded.config
     assert restored.metadata == {"eval": {"success_rate": 0.5}, "note": "test"}
     chex.assert_trees_all_equal(restored.params, rounded.params)
-    assert jnp.array_equal(sample_fn(rounded.params, obs, z, delta),
-                           jax.jit(restored.sample)(restored.params, obs, z, delta))
+    assert jnp.array_equal(
+        sample_fn(rounded.params, obs, z, delta), jax.jit(restored.sample)(restored.params, obs, z, delta)
+    )
     # Through load(env, kind, root) as well.
     via_load = load("lift_mjx", policy.kind, root=tmp_path)
     chex.assert_trees_all_equal(via_load.params, rounded.params)
@@ -220,5 +220,4 @@ def test_normalizer_round_trip_and_range():
     assert float(jnp.min(normed)) >= -1.0 - 1e-6 and float(jnp.max(normed)) <= 1.0 + 1e-6
     back = normalizer.unnormalize_actions(stats, normed)
     np.testing.assert_allclose(back, actions, atol=1e-6)
-    np.testing.assert_allclose(normalizer.unnormalize_actions(stats, jnp.ones(7))[3], 0.25,
-                               atol=2e-3)
+    np.testing.assert_allclose(normalizer.unnormalize_actions(stats, jnp.ones(7))[3], 0.25, atol=2e-3)

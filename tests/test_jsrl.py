@@ -8,25 +8,30 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_loop_toyenv import (
+    ToyReachEnv,
+    interrupted_and_resumed_rows,
+    shared_env,
+    shared_policy,
+    tiny_config,
+    without_wall_time,
+)
 
 import train
 from configs import presets
 from configs import train as config_lib
+from dlsrl_jax import driver
 from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax import loop as loop_lib
-from dlsrl_jax import sweep
 from dlsrl_jax.algos import jsrl
 from dlsrl_jax.algos import jsrl_curriculum as cur_lib
 from dlsrl_jax.algos.hparams import hparams_from_dict, stack_hparams
-from test_loop_toyenv import (ToyReachEnv, interrupted_and_resumed_rows, shared_env, shared_policy,
-                              tiny_config, without_wall_time)
 
 H = 4
 
 
 def jsrl_config(**overrides):
-    base = dict(algo="jsrl", jsrl_stages=3, jsrl_window=4, initial_random_iterations=2,
-                target_entropy=-28.0)
+    base = dict(algo="jsrl", jsrl_stages=3, jsrl_window=4, initial_rollout_iterations=2, target_entropy=-28.0)
     return tiny_config(**{**base, **overrides})
 
 
@@ -43,10 +48,18 @@ def _single_agent_state(cfg, env, policy, h: int):
     algo_state = algo_state.replace(episode_guide_steps=jnp.full((cfg.num_envs,), h, jnp.int32))
     env_state = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), cfg.num_envs))
     i32 = lambda v: jnp.asarray(v, jnp.int32)  # noqa: E731
-    state = loop_lib.TrainState(params=params, opt=opt, buffer=buffer, env_state=env_state,
-                                key=jax.random.PRNGKey(2), iteration=i32(50),
-                                env_steps=i32(0), updates=i32(0), nonfinite_iteration=i32(-1),
-                                algo_state=algo_state)
+    state = loop_lib.TrainState(
+        params=params,
+        opt=opt,
+        buffer=buffer,
+        env_state=env_state,
+        key=jax.random.PRNGKey(2),
+        iteration=i32(50),
+        env_steps=i32(0),
+        updates=i32(0),
+        nonfinite_iteration=i32(-1),
+        algo_state=algo_state,
+    )
     return algo, hp, state
 
 
@@ -63,11 +76,18 @@ def test_guide_acts_for_exactly_h_steps_and_the_agent_for_the_rest():
         actions, aux = algo.act(state, hp, policy.params, obs, (k_agent, k_guide), jnp.asarray(False))
         guide = jsrl.guide_chunk(policy, policy.params, obs, k_guide)
         agent = jsrl.agent_chunk(spec, state.params.actor, hp, obs, k_agent)
-        env_state, chunk = loop_lib.execute_chunk(env, state.env_state, actions, 1.0 - state.env_state.done,
-                                                  -1.0)
-        transition = dict(obs=obs, actions=actions, reward=chunk["reward"], next_obs=env_state.obs,
-                          discount_steps=chunk["steps"], terminal=jnp.zeros(3), done=chunk["done"],
-                          success=chunk["success"], episode_steps=env_state.info["steps"])
+        env_state, chunk = loop_lib.execute_chunk(env, state.env_state, actions, 1.0 - state.env_state.done, -1.0)
+        transition = dict(
+            obs=obs,
+            actions=actions,
+            reward=chunk["reward"],
+            next_obs=env_state.obs,
+            discount_steps=chunk["steps"],
+            terminal=jnp.zeros(3),
+            done=chunk["done"],
+            success=chunk["success"],
+            episode_steps=env_state.info["steps"],
+        )
         state = algo.store(state, hp, transition, aux).replace(env_state=env_state)
         return state, actions, guide, agent
 
@@ -80,7 +100,7 @@ def test_guide_acts_for_exactly_h_steps_and_the_agent_for_the_rest():
         by_guide += is_guide.sum(axis=1)
         by_agent += is_agent.sum(axis=1)
         # the replay holds every executed chunk, the guide's steps and the agent's alike
-        stored = state.buffer.data["actions"][3 * i:3 * i + 3]
+        stored = state.buffer.data["actions"][3 * i : 3 * i + 3]
         np.testing.assert_array_equal(np.asarray(stored), np.asarray(actions))
     np.testing.assert_array_equal(by_guide, [h] * 3)
     np.testing.assert_array_equal(by_agent, [env.max_episode_steps - h] * 3)
@@ -103,8 +123,7 @@ N = 6
 def _record(cur, finished, success, lengths=None, ends=False, spec=SPEC):
     f = jnp.asarray(finished, jnp.float32)
     lengths = jnp.full((N,), 100.0) if lengths is None else jnp.asarray(lengths, jnp.float32)
-    return cur_lib.record_episodes(spec, cur, f, jnp.asarray(success, jnp.float32), lengths,
-                                   jnp.asarray(ends))
+    return cur_lib.record_episodes(spec, cur, f, jnp.asarray(success, jnp.float32), lengths, jnp.asarray(ends))
 
 
 def _stage(cur, spec=SPEC):
@@ -165,14 +184,16 @@ def test_window_keeps_the_last_episodes_when_many_finish_at_once():
 @pytest.fixture(scope="module")
 def jsrl_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("jsrl")
-    return out, sweep.run_training(jsrl_config(), shared_env(), shared_policy(), out, progress=False)
+    return out, driver.run_training(jsrl_config(), shared_env(), shared_policy(), out, progress=False)
 
 
 def test_run_logs_h_and_resumes_exactly(jsrl_run, tmp_path):
     _, first = jsrl_run
     rows = first.rows["seed=0"]
     assert [r["env_steps"] for r in rows] == [0, 32, 64, 96] and first.compile_counts == {
-        "train_interval": 1, "evaluate": 1}
+        "train_interval": 1,
+        "evaluate": 1,
+    }
     assert all(r["algo"] == "jsrl" and "guide_steps" in r and "curriculum_stage" in r for r in rows[1:])
     assert rows[1]["curriculum_stage"] == 0.0 and 0 < rows[1]["guide_steps"] <= shared_env().max_episode_steps
     assert rows[-1]["updates"] == 2 * 4 and rows[-1]["critic_loss"] > 0
@@ -213,8 +234,9 @@ def test_evaluation_runs_the_agent_alone(jsrl_run):
 def test_presets_and_cli_values():
     for preset in ("cpu", "gpu"):
         cfg = config_lib.resolve("lift_mjx", preset, algo="jsrl")
-        assert cfg.target_entropy == -28.0 and cfg.jsrl_stages == presets.ALGO_PRESETS["jsrl"].get(
-            preset, {}).get("jsrl_stages", 10)
+        assert cfg.target_entropy == -28.0 and cfg.jsrl_stages == presets.ALGO_PRESETS["jsrl"].get(preset, {}).get(
+            "jsrl_stages", 10
+        )
     assert config_lib.resolve("lift_mjx", "cpu", algo="jsrl", jsrl_stages=7).jsrl_stages == 7
     # the CLI: the baselines evaluate as their papers (mean) unless --eval-mode says otherwise
     parse = lambda argv: train.config_from_args(train.build_parser().parse_args(argv))  # noqa: E731
@@ -230,10 +252,26 @@ def test_presets_and_cli_values():
 @pytest.mark.slow
 def test_learns_on_the_toy_task(tmp_path):
     """The agent alone (h = 0 at evaluation) ends well above the random guide's success."""
-    cfg = jsrl_config(steps=12288, eval_every=1024, eval_episodes=64, num_envs=8, utd=8, batch_size=64,
-                      hidden_width=64, hidden_layers=2, buffer_size=8192, initial_random_iterations=16,
-                      init_alpha=0.1, target_entropy=-8.0, actor_lr=1e-3, critic_lr=1e-3, tau=0.02,
-                      jsrl_window=16, eval_mode="mean", checkpoints=False)
-    rows = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
+    cfg = jsrl_config(
+        steps=12288,
+        eval_every=1024,
+        eval_episodes=64,
+        num_envs=8,
+        utd=8,
+        batch_size=64,
+        hidden_width=64,
+        hidden_layers=2,
+        buffer_size=8192,
+        initial_rollout_iterations=16,
+        init_alpha=0.1,
+        target_entropy=-8.0,
+        actor_lr=1e-3,
+        critic_lr=1e-3,
+        tau=0.02,
+        jsrl_window=16,
+        eval_mode="mean",
+        checkpoints=False,
+    )
+    rows = driver.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
     base, final = rows[0]["success_rate"], max(r["success_rate"] for r in rows[-2:])
     assert final >= base + 0.2, [(r["success_rate"], r.get("guide_steps")) for r in rows]

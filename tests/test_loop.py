@@ -9,13 +9,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
+from dlsrl_jax import driver, provenance
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
-from dlsrl_jax import provenance
-from dlsrl_jax import sweep
 from dlsrl_jax.algos.hparams import stack_hparams
-from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 INTERVALS = 3  # tiny_config: steps=96, eval_every=32, 4 envs x H=4 -> 2 iterations per interval
 
@@ -27,7 +26,7 @@ def _strip(rows):
 @pytest.fixture(scope="module")
 def first_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run_a")
-    result = sweep.run_training(tiny_config(), shared_env(), shared_policy(), out, progress=False)
+    result = driver.run_training(tiny_config(), shared_env(), shared_policy(), out, progress=False)
     return out, result
 
 
@@ -37,8 +36,17 @@ def test_run_writes_its_outputs(first_run):
     assert len(rows) == 1 + INTERVALS
     assert rows[0]["env_steps"] == 0 and rows[0]["policy"] == "base"
     assert [r["env_steps"] for r in rows] == [0, 32, 64, 96]
-    for key in ("env_steps", "wall_time", "success_rate", "episode_length", "critic_loss", "distill_loss",
-                "actor_loss", "alpha", "train_success_rate"):
+    for key in (
+        "env_steps",
+        "wall_time",
+        "success_rate",
+        "episode_length",
+        "critic_loss",
+        "distill_loss",
+        "actor_loss",
+        "alpha",
+        "train_success_rate",
+    ):
         assert key in rows[-1]
     for r in rows:
         assert 0.0 <= r["success_rate"] <= 1.0 and 1.0 <= r["episode_length"] <= 12.0
@@ -75,15 +83,16 @@ def test_best_checkpoint_is_chosen_on_the_selection_episodes(first_run):
 
 def test_best_ignores_the_reporting_score(tmp_path):
     """Rows whose reporting and selection scores disagree: the selection score alone decides."""
-    agent = sweep.AgentRun(name="x", seed=0, hparams={}, setting={}, directory=tmp_path)
+    agent = driver.AgentRun(name="x", seed=0, hparams={}, setting={}, directory=tmp_path)
     best, params = {"x": -1.0}, {"w": jnp.ones(2)}
     for steps, reporting, selection in ((10, 1.0, 0.2), (20, 0.0, 0.5), (30, 0.9, 0.5)):
         row = {"env_steps": steps, "success_rate": reporting, "selection_success_rate": selection}
-        sweep._save_if_best(agent, row, params, best)
+        driver._save_if_best(agent, row, params, best)
     meta = io_lib.read_checkpoint_meta(tmp_path / "checkpoints" / "best")
     assert meta["env_steps"] == 20 and best == {"x": 0.5}  # a tie keeps the earlier one
-    sweep._save_if_best(sweep.AgentRun("y", 0, {}, {}, tmp_path / "y"), {"env_steps": 5, "success_rate": 1.0},
-                        params, {"y": -1.0})
+    driver._save_if_best(
+        driver.AgentRun("y", 0, {}, {}, tmp_path / "y"), {"env_steps": 5, "success_rate": 1.0}, params, {"y": -1.0}
+    )
     assert not io_lib.checkpoint_exists(tmp_path / "y" / "checkpoints" / "best")  # no selection set: none
 
 
@@ -94,10 +103,9 @@ def test_no_recompilation_after_the_first_interval(first_run):
 
 def test_same_seed_gives_identical_metrics(first_run, tmp_path):
     out, first = first_run
-    again = sweep.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=False)
+    again = driver.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=False)
     assert _strip(again.rows["seed=0"]) == _strip(first.rows["seed=0"])
-    other = sweep.run_training(tiny_config(seed=1), shared_env(), shared_policy(), tmp_path / "s1",
-                               progress=False)
+    other = driver.run_training(tiny_config(seed=1), shared_env(), shared_policy(), tmp_path / "s1", progress=False)
     assert _strip(other.rows["seed=1"]) != _strip(first.rows["seed=0"])
 
 
@@ -105,12 +113,18 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
     """With progress shown, the interval program calls back inside each interval; every metric is the same."""
     out, first = first_run
     ticks = []
-    monkeypatch.setattr(loop_lib, "set_progress_listener",
-                        lambda f: loop_lib._PROGRESS_LISTENER.__setitem__(0, None if f is None else
-                                                                          (lambda it: (ticks.append(it), f(it)))))
-    shown = sweep.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=True)
+    monkeypatch.setattr(
+        loop_lib,
+        "set_progress_listener",
+        lambda f: loop_lib._PROGRESS_LISTENER.__setitem__(
+            0, None if f is None else (lambda it: (ticks.append(it), f(it)))
+        ),
+    )
+    shown = driver.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=True)
     assert _strip(shown.rows["seed=0"]) == _strip(first.rows["seed=0"])
-    iterations = INTERVALS * loop_lib.cached_programs(tiny_config(), shared_env(), shared_policy()).iterations_per_interval
+    iterations = (
+        INTERVALS * loop_lib.cached_programs(tiny_config(), shared_env(), shared_policy()).iterations_per_interval
+    )
     assert sorted(set(ticks)) == list(range(1, iterations + 1))  # 2 iterations per interval: a tick each
     err = capsys.readouterr().err
     assert "evaluating the frozen base policy" in err and "the first interval compiles" in err
@@ -119,18 +133,19 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
 def test_resume_continues_exactly(first_run, tmp_path):
     _, first = first_run
     cfg = tiny_config()
-    part = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False,
-                              stop_after_intervals=1)
+    part = driver.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False, stop_after_intervals=1)
     assert len(part.rows["seed=0"]) == 2
     with pytest.raises(FileExistsError):
-        sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False)
-    resumed = sweep.run_training(dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(),
-                                 tmp_path, progress=False)
+        driver.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False)
+    resumed = driver.run_training(
+        dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(), tmp_path, progress=False
+    )
     assert _strip(resumed.rows["seed=0"]) == _strip(first.rows["seed=0"])
     assert _strip(io_lib.read_metrics(tmp_path / "metrics.jsonl")) == _strip(first.rows["seed=0"])
     with pytest.raises(ValueError, match="other settings"):
-        sweep.run_training(dataclasses.replace(cfg, resume=True, utd=3), shared_env(), shared_policy(),
-                           tmp_path, progress=False)
+        driver.run_training(
+            dataclasses.replace(cfg, resume=True, utd=3), shared_env(), shared_policy(), tmp_path, progress=False
+        )
 
 
 def test_state_counters_and_buffer(first_run):
@@ -161,19 +176,31 @@ def test_nonfinite_losses_are_detected(first_run):
     states, _ = programs.train_interval(states.replace(params=poisoned), hp, shared_policy().params)
     bad = np.asarray(states.nonfinite_iteration)
     assert bad[0] == 2  # the first iteration with updates
-    agents = sweep.enumerate_agents(cfg, __import__("pathlib").Path("x"))
-    with pytest.raises(sweep.NonFiniteLossError, match="iteration 2 \\(env steps 32-48\\)"):
-        sweep.check_finite(agents, bad, programs.env_steps_per_iteration, None)
+    agents = driver.enumerate_agents(cfg, __import__("pathlib").Path("x"))
+    with pytest.raises(driver.NonFiniteLossError, match="iteration 2 \\(env steps 32-48\\)"):
+        driver.check_finite(agents, bad, programs.env_steps_per_iteration, None)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["dsrl", "dlsrl"])
 def test_learns_on_the_toy_task(tmp_path, algo):
     """Steering a random generator's latents lifts success well above the base policy's."""
-    cfg = tiny_config(algo=algo, steps=6144, eval_every=1024, eval_episodes=64, num_envs=8, utd=8,
-                      batch_size=64, hidden_width=64, hidden_layers=2, buffer_size=8192,
-                      initial_random_iterations=16, init_alpha=0.1, checkpoints=False)
-    rows = sweep.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
+    cfg = tiny_config(
+        algo=algo,
+        steps=6144,
+        eval_every=1024,
+        eval_episodes=64,
+        num_envs=8,
+        utd=8,
+        batch_size=64,
+        hidden_width=64,
+        hidden_layers=2,
+        buffer_size=8192,
+        initial_rollout_iterations=16,
+        init_alpha=0.1,
+        checkpoints=False,
+    )
+    rows = driver.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
     base, final = rows[0]["success_rate"], max(r["success_rate"] for r in rows[-2:])
     assert final >= base + 0.2, [r["success_rate"] for r in rows]
 

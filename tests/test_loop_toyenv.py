@@ -27,8 +27,7 @@ from dlsrl_jax import loop as loop_lib
 
 
 class ToyReachEnv(Env):
-    def __init__(self, obs_dim: int = 6, max_episode_steps: int = 12, speed: float = 0.25,
-                 radius: float = 0.25):
+    def __init__(self, obs_dim: int = 6, max_episode_steps: int = 12, speed: float = 0.25, radius: float = 0.25):
         self._obs_dim = obs_dim
         self.max_episode_steps = max_episode_steps
         self.speed = speed
@@ -55,9 +54,14 @@ class ToyReachEnv(Env):
         pos = jax.random.uniform(k_pos, (2,), minval=-1.0, maxval=1.0)
         goal = jax.random.uniform(k_goal, (2,), minval=-0.8, maxval=0.8)
         zero = jnp.zeros((), jnp.float32)
-        return State(pipeline_state={"pos": pos, "goal": goal}, obs=self._obs(pos, goal),
-                     reward=zero, done=zero, metrics={"success": zero, "unstable": zero},
-                     info={"steps": jnp.zeros((), jnp.int32), "truncation": zero})
+        return State(
+            pipeline_state={"pos": pos, "goal": goal},
+            obs=self._obs(pos, goal),
+            reward=zero,
+            done=zero,
+            metrics={"success": zero, "unstable": zero},
+            info={"steps": jnp.zeros((), jnp.int32), "truncation": zero},
+        )
 
     def step(self, state: State, action) -> State:
         action = jnp.clip(action, -1.0, 1.0)
@@ -68,9 +72,14 @@ class ToyReachEnv(Env):
         timeout = (steps >= self.max_episode_steps).astype(jnp.float32)
         done = jnp.maximum(success, timeout)
         truncation = timeout * (1.0 - success)
-        return State(pipeline_state={"pos": pos, "goal": goal}, obs=self._obs(pos, goal),
-                     reward=success, done=done, metrics={"success": success, "unstable": jnp.zeros((), jnp.float32)},
-                     info={"steps": steps, "truncation": truncation})
+        return State(
+            pipeline_state={"pos": pos, "goal": goal},
+            obs=self._obs(pos, goal),
+            reward=success,
+            done=done,
+            metrics={"success": success, "unstable": jnp.zeros((), jnp.float32)},
+            info={"steps": steps, "truncation": truncation},
+        )
 
 
 def tiny_policy(obs_dim: int = 6, kind: str = "diffusion", seed: int = 0):
@@ -80,8 +89,18 @@ def tiny_policy(obs_dim: int = 6, kind: str = "diffusion", seed: int = 0):
     predicts 0, so its samples would not depend on obs or delta); the head gets
     random weights here so that obs, z and delta all shape the actions.
     """
-    policy = generator.init_policy(jax.random.PRNGKey(seed), obs_dim, 7, kind, width=16, num_blocks=2,
-                                   num_heads=2, mlp_ratio=2, time_embed_dim=8, num_sample_steps=4)
+    policy = generator.init_policy(
+        jax.random.PRNGKey(seed),
+        obs_dim,
+        7,
+        kind,
+        width=16,
+        num_blocks=2,
+        num_heads=2,
+        mlp_ratio=2,
+        time_embed_dim=8,
+        num_sample_steps=4,
+    )
     params = policy.params
     head = params["net"]["head"]
     kernel = 0.1 * jax.random.normal(jax.random.PRNGKey(seed + 1), head["kernel"].shape)
@@ -91,13 +110,13 @@ def tiny_policy(obs_dim: int = 6, kind: str = "diffusion", seed: int = 0):
     return dataclasses.replace(policy, params={**params, "net": net}, metadata={"agent_obs_range": obs_range})
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def shared_env() -> ToyReachEnv:
     """One env object per test session, so compiled training programs are reused across files."""
     return ToyReachEnv()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def shared_policy():
     """The toy generator, its params committed to the device as a loaded checkpoint's are
     (a run must not compile its interval twice when the fresh state is not committed)."""
@@ -107,10 +126,27 @@ def shared_policy():
 
 def tiny_config(**overrides) -> TrainConfig:
     """A training config small enough to compile and run in seconds on the toy task."""
-    base = dict(env="lift_mjx", algo="dlsrl", preset="cpu", num_envs=4, utd=2, batch_size=8,
-                buffer_size=256, initial_random_iterations=2, hidden_width=16, hidden_layers=1,
-                mapper_width=8, u_dim=4, eval_every=32, eval_episodes=6, selection_episodes=4, steps=96,
-                distill_steps=2, adapter_warmup=0, adapter_ramp=16)
+    base = dict(
+        env="lift_mjx",
+        algo="dlsrl",
+        preset="cpu",
+        num_envs=4,
+        utd=2,
+        batch_size=8,
+        buffer_size=256,
+        initial_rollout_iterations=2,
+        hidden_width=16,
+        hidden_layers=1,
+        mapper_width=8,
+        u_dim=4,
+        eval_every=32,
+        eval_episodes=6,
+        selection_episodes=4,
+        steps=96,
+        distill_steps=2,
+        adapter_warmup=0,
+        adapter_ramp=16,
+    )
     base.update(overrides)
     return validate(TrainConfig(**base))
 
@@ -121,11 +157,12 @@ def without_wall_time(rows: list[dict]) -> list[dict]:
 
 def interrupted_and_resumed_rows(cfg: TrainConfig, out) -> list[dict]:
     """Metrics rows (without wall_time) of `cfg` on the toy task, stopped after one interval and resumed."""
-    from dlsrl_jax import sweep
+    from dlsrl_jax import driver
 
-    sweep.run_training(cfg, shared_env(), shared_policy(), out, progress=False, stop_after_intervals=1)
-    resumed = sweep.run_training(dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(), out,
-                                 progress=False)
+    driver.run_training(cfg, shared_env(), shared_policy(), out, progress=False, stop_after_intervals=1)
+    resumed = driver.run_training(
+        dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(), out, progress=False
+    )
     return without_wall_time(resumed.rows["seed=0"])
 
 
@@ -173,8 +210,9 @@ def test_chunk_success_mid_chunk(env):
     assert float(chunk["success"][0]) == 1.0
     assert float(chunk["truncated"][0]) == 0.0
     # frozen after success: position did not move past the success step
-    np.testing.assert_allclose(np.asarray(final.pipeline_state["pos"][0]),
-                               np.asarray(pos + jnp.array([2 * env.speed, 0.0])), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(final.pipeline_state["pos"][0]), np.asarray(pos + jnp.array([2 * env.speed, 0.0])), atol=1e-6
+    )
 
 
 def test_reset_done_uses_fresh_keys(env):

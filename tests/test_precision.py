@@ -17,7 +17,7 @@ import pytest
 import train
 from configs import train as config_lib
 from configs.train import TrainConfig
-from dlsrl_jax import precision, sweep
+from dlsrl_jax import driver, precision
 from dlsrl_jax.algos.dlsrl.injection import adapter_features
 from dlsrl_jax.algos.dlsrl.losses import critic_loss
 from dlsrl_jax.algos.dlsrl.networks import init_agent, q_act_values, q_lat_values
@@ -42,10 +42,14 @@ def _with_random_head(policy, key):
 @pytest.fixture(scope="module")
 def policies():
     """The same small DDIM policy three ways: default dtype, explicit float32, bfloat16 (same params)."""
-    default = _with_random_head(init_policy(jax.random.PRNGKey(0), OBS_DIM, kind="diffusion", **SMALL),
-                                jax.random.PRNGKey(1))
-    return {"default": default, "float32": default.with_matmul_dtype("float32"),
-            "bfloat16": default.with_matmul_dtype("bfloat16")}
+    default = _with_random_head(
+        init_policy(jax.random.PRNGKey(0), OBS_DIM, kind="diffusion", **SMALL), jax.random.PRNGKey(1)
+    )
+    return {
+        "default": default,
+        "float32": default.with_matmul_dtype("float32"),
+        "bfloat16": default.with_matmul_dtype("bfloat16"),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -108,32 +112,38 @@ def test_bfloat16_ddim_chunk_within_tolerance(actions, inj):
 @pytest.fixture(scope="module")
 def agent_setup(policies):
     """A dlsrl agent at the cpu preset's MLP size (2 x 256), its params, a batch and TD targets."""
-    spec32 = spec_from_config(TrainConfig(algo="dlsrl", hidden_width=256, hidden_layers=2, batch_size=BATCH,
-                                            obs_normalization="none"),
-                                policies["default"])
+    spec32 = spec_from_config(
+        TrainConfig(algo="dlsrl", hidden_width=256, hidden_layers=2, batch_size=BATCH, obs_normalization="none"),
+        policies["default"],
+    )
     spec16 = dataclasses.replace(spec32, matmul_dtype="bfloat16")
     hp = hparams_from_dict(TrainConfig().float_hparams())
     params, _ = init_agent(spec32, jax.random.PRNGKey(3), hp)
     ks = jax.random.split(jax.random.PRNGKey(4), 4)
-    batch = dict(obs=jax.random.normal(ks[0], (BATCH, OBS_DIM)),
-                 actions=jax.random.uniform(ks[1], (BATCH, 4, 7), minval=-1, maxval=1),
-                 z=jax.random.normal(ks[2], (BATCH, 4, 7)))
+    batch = dict(
+        obs=jax.random.normal(ks[0], (BATCH, OBS_DIM)),
+        actions=jax.random.uniform(ks[1], (BATCH, 4, 7), minval=-1, maxval=1),
+        z=jax.random.normal(ks[2], (BATCH, 4, 7)),
+    )
     target = jax.random.normal(ks[3], (BATCH,))
     return spec32, spec16, params, batch, target
 
 
 def _critic_outputs(spec, params, batch, target):
     f = adapter_features(spec, params.mapper, jnp.full((BATCH, spec.u_dim), 0.3))
-    return dict(q_act=q_act_values(spec, params.q_act, batch["obs"], batch["actions"]),
-                q_lat=q_lat_values(spec, params.q_lat, batch["obs"], batch["z"], f),
-                loss=critic_loss(spec, params.q_act, batch, target))
+    return dict(
+        q_act=q_act_values(spec, params.q_act, batch["obs"], batch["actions"]),
+        q_lat=q_lat_values(spec, params.q_lat, batch["obs"], batch["z"], f),
+        loss=critic_loss(spec, params.q_act, batch, target),
+    )
 
 
 def test_agent_float32_is_the_default_bit_for_bit(agent_setup):
     spec32, _, params, batch, target = agent_setup
     assert spec32.matmul_dtype == "float32"
-    default = AgentSpec(**{f.name: getattr(spec32, f.name) for f in dataclasses.fields(spec32)
-                             if f.name != "matmul_dtype"})  # the field left at its default
+    default = AgentSpec(
+        **{f.name: getattr(spec32, f.name) for f in dataclasses.fields(spec32) if f.name != "matmul_dtype"}
+    )  # the field left at its default
     a = jax.jit(lambda p: _critic_outputs(spec32, p, batch, target))(params)
     b = jax.jit(lambda p: _critic_outputs(default, p, batch, target))(params)
     for k in a:
@@ -171,15 +181,20 @@ def test_bfloat16_keeps_params_float32(agent_setup):
 # ---------------------------------------------------------------------------- configuration
 
 
-@pytest.mark.parametrize("make", [
-    lambda bad: precision.check_matmul_dtype(bad),
-    lambda bad: TransformerConfig(obs_dim=3, matmul_dtype=bad),
-    lambda bad: init_policy(jax.random.PRNGKey(0), 3, **SMALL).with_matmul_dtype(bad),
-    lambda bad: AgentSpec(algo="dlsrl", obs_dim=3, horizon=4, action_dim=7, num_action_tokens=4,
-                            token_width=8, matmul_dtype=bad),
-    lambda bad: config_lib.resolve("lift_mjx", "cpu", matmul_dtype=bad),
-    lambda bad: precision.flax_dense_kwargs(bad),
-], ids=["check", "transformer_config", "policy", "agent_spec", "train_config", "flax_dense"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda bad: precision.check_matmul_dtype(bad),
+        lambda bad: TransformerConfig(obs_dim=3, matmul_dtype=bad),
+        lambda bad: init_policy(jax.random.PRNGKey(0), 3, **SMALL).with_matmul_dtype(bad),
+        lambda bad: AgentSpec(
+            algo="dlsrl", obs_dim=3, horizon=4, action_dim=7, num_action_tokens=4, token_width=8, matmul_dtype=bad
+        ),
+        lambda bad: config_lib.resolve("lift_mjx", "cpu", matmul_dtype=bad),
+        lambda bad: precision.flax_dense_kwargs(bad),
+    ],
+    ids=["check", "transformer_config", "policy", "agent_spec", "train_config", "flax_dense"],
+)
 @pytest.mark.parametrize("bad", ["float16", "bf16", "fp32", ""])
 def test_invalid_dtype_raises_naming_the_allowed_values(make, bad):
     with pytest.raises(ValueError, match=r"float32.*bfloat16"):
@@ -195,8 +210,8 @@ def test_cli_flag_presets_and_identity():
     with pytest.raises(SystemExit):
         train.build_parser().parse_args(["--matmul-dtype=float16"])
     # Runs made before the field existed keep their identity (resume, experiments' done check).
-    assert "matmul_dtype" not in sweep.config_identity(TrainConfig())
-    assert sweep.config_identity(TrainConfig(matmul_dtype="bfloat16"))["matmul_dtype"] == "bfloat16"
+    assert "matmul_dtype" not in driver.config_identity(TrainConfig())
+    assert driver.config_identity(TrainConfig(matmul_dtype="bfloat16"))["matmul_dtype"] == "bfloat16"
 
 
 def test_checkpoint_config_does_not_record_the_compute_dtype(policies):

@@ -53,8 +53,7 @@ def test_finite_episodes_flags_blown_up_episodes():
     obs, actions, ends = synthetic_demos(num_episodes=3, length=5)
     obs[7, 2] = np.nan  # inside episode 1
     actions[14, 0] = np.inf  # last step of episode 2
-    mask = pretrain.finite_episodes({"observations": obs, "actions": actions,
-                                     "episode_ends": ends})
+    mask = pretrain.finite_episodes({"observations": obs, "actions": actions, "episode_ends": ends})
     np.testing.assert_array_equal(mask, [True, False, False])
 
 
@@ -64,11 +63,11 @@ def test_tiny_pretraining_lowers_loss_and_fits_actions(kind):
     obs_c, chunks = pretrain.build_chunks(obs, actions, ends, horizon=4)
     recipe = recipe_for("lift_mjx", steps=300, batch_size=64, warmup_steps=20, lr=1e-3)
     policy = init_policy(jax.random.PRNGKey(0), OBS_DIM, kind=kind, **SMALL)
-    trained, losses = pretrain.train_policy(policy, obs_c, chunks, recipe, jax.random.PRNGKey(1),
-                                            steps_per_call=100, progress=False)
+    trained, losses = pretrain.train_policy(
+        policy, obs_c, chunks, recipe, jax.random.PRNGKey(1), steps_per_call=100, progress=False
+    )
     assert losses.shape == (300,) and np.all(np.isfinite(losses))
-    assert losses[-50:].mean() < 0.6 * losses[:20].mean(), (losses[:20].mean(),
-                                                            losses[-50:].mean())
+    assert losses[-50:].mean() < 0.6 * losses[:20].mean(), (losses[:20].mean(), losses[-50:].mean())
     # The same loss on a fixed batch and key: EMA weights beat the initial ones.
     stats = trained.params["normalizer"]
     obs_n = normalizer.normalize_obs(stats, jnp.asarray(obs_c))
@@ -79,8 +78,7 @@ def test_tiny_pretraining_lowers_loss_and_fits_actions(kind):
     assert after < 0.6 * before, (before, after)
     # Samples from z ~ N(0, I) land closer to the demonstrated chunks than the untrained policy's.
     z = jax.random.normal(jax.random.PRNGKey(8), chunks.shape)
-    untrained = dataclasses.replace(policy, params={"net": policy.params["net"],
-                                                    "normalizer": stats})
+    untrained = dataclasses.replace(policy, params={"net": policy.params["net"], "normalizer": stats})
     err_before = float(jnp.mean(jnp.abs(untrained.sample(untrained.params, obs_c, z) - chunks)))
     err_after = float(jnp.mean(jnp.abs(trained.sample(trained.params, obs_c, z) - chunks)))
     assert err_after < 0.7 * err_before, (err_before, err_after)
@@ -109,18 +107,23 @@ def test_probe_stops_training_and_band_ranking():
         calls.append(steps_done)
         return steps_done >= 100  # "inside the band" at the second probe
 
-    _, losses = pretrain.train_policy(policy, obs_c, chunks, recipe, jax.random.PRNGKey(1),
-                                      steps_per_call=50, on_probe=on_probe,
-                                      probe_steps=[50, 100, 150],
-                                      progress=False)
+    _, losses = pretrain.train_policy(
+        policy,
+        obs_c,
+        chunks,
+        recipe,
+        jax.random.PRNGKey(1),
+        steps_per_call=50,
+        on_probe=on_probe,
+        probe_steps=[50, 100, 150],
+        progress=False,
+    )
     assert calls == [50, 100] and losses.shape == (100,)
-    schedule = pretrain.probe_schedule(recipe_for("lift_mjx", steps=9000, probe_every=2000,
-                                                  probe_first=250))
+    schedule = pretrain.probe_schedule(recipe_for("lift_mjx", steps=9000, probe_every=2000, probe_first=250))
     assert schedule == [250, 500, 1000, 2000, 4000, 6000, 8000]
     assert pretrain.probe_schedule(recipe_for("lift_mjx", probe_every=0)) == []
     band = (0.15, 0.40)
-    ranked = sorted([0.05, 0.30, 0.45, 0.20, 0.90],
-                    key=lambda s: pretrain.band_distance(s, band))
+    ranked = sorted([0.05, 0.30, 0.45, 0.20, 0.90], key=lambda s: pretrain.band_distance(s, band))
     assert ranked[:2] == [0.30, 0.20] and ranked[-1] == 0.90
 
 
@@ -130,8 +133,9 @@ def test_evaluator_peaks_are_taken_over_each_episodes_own_steps_only():
     from test_loop_toyenv import shared_env, shared_policy
 
     env, policy = shared_env(), shared_policy()
-    evaluate = pretrain.make_evaluator(policy, env, batch_size=8,
-                                       peaks=lambda s: s.info["steps"][:, None].astype(jnp.float32))
+    evaluate = pretrain.make_evaluator(
+        policy, env, batch_size=8, peaks=lambda s: s.info["steps"][:, None].astype(jnp.float32)
+    )
     success, length, peak = evaluate(policy.params, jax.random.PRNGKey(3))
     assert peak.shape == (8, 1)
     np.testing.assert_array_equal(peak[:, 0], length)
@@ -156,8 +160,9 @@ def test_evaluator_noise_replaces_the_gaussian_and_is_scaled():
     for a, b in zip(zero(policy.params, key), gaussian(policy.params, key, 0.0)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     eps = jax.random.normal(key, (4, 7))
-    np.testing.assert_allclose(np.asarray(ns.noise_sampler("tanh", 2.5)(key, (4, 7))),
-                               np.asarray(2.5 * jnp.tanh(eps / 2.5)), rtol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(ns.noise_sampler("tanh", 2.5)(key, (4, 7))), np.asarray(2.5 * jnp.tanh(eps / 2.5)), rtol=1e-6
+    )
     u = ns.noise_sampler("uniform", 1.0)(key, (1000,))
     assert float(jnp.max(jnp.abs(u))) <= 1.0 and float(jnp.std(u)) > 0.5
     assert ns.noise_sampler("normal", None) is None
@@ -173,8 +178,7 @@ def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninter
     recipe = recipe_for("lift_mjx", steps=60, batch_size=8, warmup_steps=5)
     policy = init_policy(jax.random.PRNGKey(0), OBS_DIM, kind="diffusion", **SMALL)
     key = jax.random.PRNGKey(1)
-    whole, whole_losses = pretrain.train_policy(policy, obs_c, chunks, recipe, key,
-                                                steps_per_call=20, progress=False)
+    whole, whole_losses = pretrain.train_policy(policy, obs_c, chunks, recipe, key, steps_per_call=20, progress=False)
     path, identity = tmp_path / "latest", {"recipe": recipe.to_dict()}
 
     def save_and_stop(p, steps_done, state, losses):
@@ -184,21 +188,37 @@ def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninter
         raise KeyboardInterrupt  # the process is stopped here
 
     with pytest.raises(KeyboardInterrupt):
-        pretrain.train_policy(policy, obs_c, chunks, recipe, key, steps_per_call=20,
-                              on_checkpoint=save_and_stop, save_every=40, progress=False)
+        pretrain.train_policy(
+            policy,
+            obs_c,
+            chunks,
+            recipe,
+            key,
+            steps_per_call=20,
+            on_checkpoint=save_and_stop,
+            save_every=40,
+            progress=False,
+        )
     like = pretrain.make_train_fns(policy, recipe, 20)[0](key)
     run = pretrain._Progress((0.1, 0.3))
     state, losses = pretrain._load_resume(path, identity, like, policy, recipe.steps, run)
     assert int(state.step) == 40 and losses.shape == (40,)
     assert run.probes == [{"success_rate": 0.2, "steps": 40}] and run.best[0]["steps"] == 40
-    resumed, resumed_losses = pretrain.train_policy(policy, obs_c, chunks, recipe, key,
-                                                    steps_per_call=20, progress=False,
-                                                    start=(state, losses))
+    resumed, resumed_losses = pretrain.train_policy(
+        policy, obs_c, chunks, recipe, key, steps_per_call=20, progress=False, start=(state, losses)
+    )
     np.testing.assert_array_equal(resumed_losses, whole_losses)
     jax.tree.map(np.testing.assert_array_equal, resumed.params, whole.params)
     with pytest.raises(ValueError, match="other settings"):
-        pretrain._load_resume(path, {"recipe": recipe_for("lift_mjx", steps=61).to_dict()}, like,
-                              policy, recipe.steps, pretrain._Progress((0.1, 0.3)))
+        pretrain._load_resume(
+            path,
+            {"recipe": recipe_for("lift_mjx", steps=61).to_dict()},
+            like,
+            policy,
+            recipe.steps,
+            pretrain._Progress((0.1, 0.3)),
+        )
     with pytest.raises(ValueError, match="--steps-per-call"):
-        pretrain.train_policy(policy, obs_c, chunks, recipe, key, steps_per_call=30, progress=False,
-                              start=(state, losses))
+        pretrain.train_policy(
+            policy, obs_c, chunks, recipe, key, steps_per_call=30, progress=False, start=(state, losses)
+        )

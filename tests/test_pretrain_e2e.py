@@ -13,9 +13,17 @@ from dlsrl_jax.generator import load
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", ["diffusion"])
 def test_pretrain_cli_smoke_lift(kind, tmp_path):
-    results = pretrain.main(["--env=lift_mjx", f"--generator={kind}", "--smoke", "--eval-batch=8",
-                             f"--data-dir={tmp_path / 'data'}", f"--out={tmp_path / 'policies'}",
-                             "--no-progress"])
+    results = pretrain.main(
+        [
+            "--env=lift_mjx",
+            f"--generator={kind}",
+            "--smoke",
+            "--eval-batch=8",
+            f"--data-dir={tmp_path / 'data'}",
+            f"--out={tmp_path / 'policies'}",
+            "--no-progress",
+        ]
+    )
     meta = results[0]
     assert meta["complete"] and meta["eval"]["episodes"] == 8
     assert 0.0 <= meta["eval"]["success_rate"] <= 1.0
@@ -32,12 +40,21 @@ def test_pretrain_cli_smoke_lift(kind, tmp_path):
 @pytest.mark.slow
 def test_pretrain_cli_resumes_from_its_saved_state(tmp_path):
     """A run stopped after its last save resumes there and ships the same policy and evaluation."""
-    common = ["--env=lift_mjx", "--generator=flow", "--smoke", "--eval-batch=8", "--save-every=100",
-              f"--data-dir={tmp_path / 'data'}", f"--resume-dir={tmp_path / 'resume'}", "--no-progress"]
+    common = [
+        "--env=lift_mjx",
+        "--generator=flow",
+        "--smoke",
+        "--eval-batch=8",
+        "--save-every=100",
+        f"--data-dir={tmp_path / 'data'}",
+        f"--resume-dir={tmp_path / 'resume'}",
+        "--no-progress",
+    ]
     first = pretrain.main(common + [f"--out={tmp_path / 'a'}"])[0]
     assert (tmp_path / "resume" / "latest").is_dir()
     again = pretrain.main(common + [f"--out={tmp_path / 'b'}", "--resume"])[0]
     assert again["eval"]["success_rate"] == first["eval"]["success_rate"]
+
     def probed(meta):
         return [(p["steps"], p["success_rate"]) for p in meta["probes"]]
 

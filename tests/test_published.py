@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_loop_toyenv import tiny_policy
 
 from configs import presets as presets_lib
 from configs import train as config_lib
@@ -22,7 +23,6 @@ from dlsrl_jax.algos.dlsrl.losses import distillation_latents, distillation_loss
 from dlsrl_jax.algos.dlsrl.networks import init_agent, latent_adapter_dim, q_act_values, q_lat_values
 from dlsrl_jax.algos.dlsrl.spec import spec_from_config
 from dlsrl_jax.algos.hparams import hparams_from_dict
-from test_loop_toyenv import tiny_policy
 
 B = 6
 OBS = 6
@@ -35,8 +35,7 @@ def policy():
 
 
 def _spec(policy, algo="dlsrl", **overrides):
-    cfg = TrainConfig(algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
-                      **overrides)
+    cfg = TrainConfig(algo=algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B, **overrides)
     return spec_from_config(cfg, policy)
 
 
@@ -53,8 +52,7 @@ def test_schedule_is_off_during_warmup_then_ramps_linearly():
 
 def test_gate_formula_and_the_published_values():
     gate = adapter_lib.gate(adapter_lib.AdapterSpec(), jnp.asarray([[-1.0], [0.0], [1.0]]))
-    np.testing.assert_allclose(np.asarray(gate)[:, 0], 0.2 / (1 + np.exp(-np.asarray([-7.5, -2.5, 2.5]))),
-                               rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(gate)[:, 0], 0.2 / (1 + np.exp(-np.asarray([-7.5, -2.5, 2.5]))), rtol=1e-6)
     assert 0.0150 < float(gate[1, 0]) < 0.0153  # a gate code of 0: 0.015
     assert float(gate[0, 0]) < 1.2e-4  # the initial rollouts' -1: about 1e-4
 
@@ -72,12 +70,22 @@ def test_delta_is_bounded_by_injection_scale_times_gate_max(policy):
 
 def _actions(spec, policy, params, hp, obs, key, transitions, warm=False):
     """The training act() of the DLSRL family at a given number of collected chunk transitions."""
-    cfg = TrainConfig(algo=spec.algo, hidden_width=16, hidden_layers=1, mapper_width=8, u_dim=3, batch_size=B,
-                      num_envs=B, adapter_warmup=spec.adapter.warmup, adapter_ramp=spec.adapter.ramp)
+    cfg = TrainConfig(
+        algo=spec.algo,
+        hidden_width=16,
+        hidden_layers=1,
+        mapper_width=8,
+        u_dim=3,
+        batch_size=B,
+        num_envs=B,
+        adapter_warmup=spec.adapter.warmup,
+        adapter_ramp=spec.adapter.ramp,
+    )
     algo = dlsrl_family.make(cfg, None, policy)
 
     class State:  # the fields act() reads
         pass
+
     state = State()
     state.params, state.iteration, state.updates = params, jnp.asarray(transitions // B), jnp.asarray(0)
     actions, _ = algo.act(state, hp, policy.params, obs, jax.random.split(key), jnp.asarray(warm))
@@ -154,8 +162,14 @@ def test_latent_critic_reads_the_scaled_adapter(policy):
     for critic_input, width in (("features", 16), ("codes", 3 + 1)):
         spec = _spec(policy, latent_critic_input=critic_input)
         assert latent_adapter_dim(spec) == width
-        lat = Latents(z=jnp.zeros((B, 4, 7)), u=jnp.ones((B, 3)), logp_z=jnp.zeros(B), logp_u=jnp.zeros(B),
-                        logp_z_unit=jnp.zeros(B), g=jnp.zeros((B, 1)))
+        lat = Latents(
+            z=jnp.zeros((B, 4, 7)),
+            u=jnp.ones((B, 3)),
+            logp_z=jnp.zeros(B),
+            logp_u=jnp.zeros(B),
+            logp_z_unit=jnp.zeros(B),
+            g=jnp.zeros((B, 1)),
+        )
         got = latent_adapter_input(spec, lat, jnp.full((B, spec.f_size), 100.0), hp.lambda_inj)
         assert got.shape == (B, width)
         if critic_input == "codes":  # critic_effect_scale * s * [u, g]
@@ -166,10 +180,15 @@ def test_latent_critic_reads_the_scaled_adapter(policy):
 
 def test_per_chunk_discount_on_a_hand_computed_chunk(policy):
     hp = _hp(discount=0.9, init_alpha=0.5)
-    batch = dict(obs=jnp.zeros((B, OBS)), actions=jnp.zeros((B, 4, 7)), reward=jnp.full((B,), -4.0),
-                 next_obs=jnp.zeros((B, OBS)), discount_steps=jnp.full((B,), 3.0),
-                 terminal=jnp.asarray([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]))
-    for mode, factor in (("chunk", 0.9), ("step", 0.9 ** 3)):
+    batch = dict(
+        obs=jnp.zeros((B, OBS)),
+        actions=jnp.zeros((B, 4, 7)),
+        reward=jnp.full((B,), -4.0),
+        next_obs=jnp.zeros((B, OBS)),
+        discount_steps=jnp.full((B,), 3.0),
+        terminal=jnp.asarray([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]),
+    )
+    for mode, factor in (("chunk", 0.9), ("step", 0.9**3)):
         spec = _spec(policy, algo="dsrl", discount_mode=mode)
         params, _ = init_agent(spec, jax.random.PRNGKey(0), hp)
         lat = actor_latents(spec, params.actor, hp, batch["next_obs"], jax.random.PRNGKey(1))
@@ -194,8 +213,10 @@ def test_distillation_pairs_heads_or_regresses_every_head_on_the_min(policy):
         q_act = q_act_values(spec, params.q_act, obs, a_hat)
         q_lat = q_lat_values(spec, params.q_lat, obs, lat.z, adapter_in)
         target = q_act if pairing == "paired" else jnp.min(q_act, axis=0, keepdims=True)
-        expected = sum(float(jnp.mean(jnp.square(q_lat[i] - target[i if pairing == "paired" else 0])))
-                       for i in range(spec.critic_ensemble))
+        expected = sum(
+            float(jnp.mean(jnp.square(q_lat[i] - target[i if pairing == "paired" else 0])))
+            for i in range(spec.critic_ensemble)
+        )
         assert float(loss) == pytest.approx(expected, rel=1e-5)
 
 
@@ -216,6 +237,7 @@ def test_normalised_observations_lie_in_minus_one_one_on_the_demonstrations():
 
 def test_a_policy_without_a_range_is_a_clear_error(policy):
     import dataclasses
+
     bare = dataclasses.replace(policy, metadata={})
     with pytest.raises(ValueError, match="agent_obs_range.json"):
         spec_from_config(TrainConfig(), bare)

@@ -37,7 +37,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--json", type=pathlib.Path, default=None, help="write the results here")
     args = p.parse_args(argv)
     if not (args.run_dir / "config.json").exists():
-        p.error(f"{args.run_dir}: no config.json (pass a run folder, e.g. results/fig4-cpu_plain/lift_mjx/dppo/seeds=0-2)")
+        p.error(
+            f"{args.run_dir}: no config.json (pass a run folder, e.g. results/fig4-cpu_plain/lift_mjx/dppo/seeds=0-2)"
+        )
     args.modes = [m.strip() for m in args.modes.split(",") if m.strip()]
     bad = [m for m in args.modes if m not in MODES]
     if bad or not args.modes:
@@ -47,41 +49,53 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def evaluate_at_init(cfg: config_lib.TrainConfig, env, policy, run_dir: pathlib.Path) -> dict:
     """Per agent (training seed), success on its reporting / selection episodes with no update."""
+    from dlsrl_jax import driver
     from dlsrl_jax import loop as loop_lib
-    from dlsrl_jax import sweep
 
-    agents, hp, programs, episodes = sweep.run_setup(cfg, env, policy, run_dir)
+    agents, hp, programs, episodes = driver.run_setup(cfg, env, policy, run_dir)
     states = programs.init(loop_lib.agent_keys([a.seed for a in agents]), hp)
     ev = programs.evaluate(states, hp, policy.params, episodes)
     out = {}
     for i, a in enumerate(agents):
-        f = sweep.evaluation_fields(ev, i, cfg.eval_episodes)
-        out[str(a.seed)] = dict(success_rate=f["success_rate"], episode_length=f["episode_length"],
-                                selection_success_rate=f.get("selection_success_rate"),
-                                reporting_success=f["reporting_success"])
+        f = driver.evaluation_fields(ev, i, cfg.eval_episodes)
+        out[str(a.seed)] = dict(
+            success_rate=f["success_rate"],
+            episode_length=f["episode_length"],
+            selection_success_rate=f.get("selection_success_rate"),
+            reporting_success=f["reporting_success"],
+        )
     return out
 
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
     import envs
+    from dlsrl_jax import driver
     from dlsrl_jax import io as io_lib
-    from dlsrl_jax import sweep
 
     cfg = config_lib.TrainConfig.from_json(io_lib.read_json(args.run_dir / "config.json")["config"])
 
-    env, policy = envs.make(cfg.env), sweep.load_base_policy(cfg)
-    result = dict(run_dir=str(args.run_dir), algo=cfg.algo, env=cfg.env, eval_seed=cfg.eval_seed,
-                  reporting_episodes=cfg.eval_episodes, selection_episodes=cfg.selection_episodes, modes={})
+    env, policy = envs.make(cfg.env), driver.load_base_policy(cfg)
+    result = dict(
+        run_dir=str(args.run_dir),
+        algo=cfg.algo,
+        env=cfg.env,
+        eval_seed=cfg.eval_seed,
+        reporting_episodes=cfg.eval_episodes,
+        selection_episodes=cfg.selection_episodes,
+        modes={},
+    )
     for mode in args.modes:
         t0 = time.time()
         per_seed = evaluate_at_init(dataclasses.replace(cfg, eval_mode=mode), env, policy, args.run_dir)
         rates = [v["success_rate"] for v in per_seed.values()]
-        result["modes"][mode] = dict(per_seed=per_seed, mean_success=float(np.mean(rates)),
-                                     seconds=time.time() - t0)
-        print(f"{cfg.algo} {cfg.env} at init, eval mode {mode}: "
-              + ", ".join(f"seed {s} {100 * v['success_rate']:.0f}%" for s, v in per_seed.items())
-              + f" (mean {100 * np.mean(rates):.1f}%, {time.time() - t0:.0f} s)", flush=True)
+        result["modes"][mode] = dict(per_seed=per_seed, mean_success=float(np.mean(rates)), seconds=time.time() - t0)
+        print(
+            f"{cfg.algo} {cfg.env} at init, eval mode {mode}: "
+            + ", ".join(f"seed {s} {100 * v['success_rate']:.0f}%" for s, v in per_seed.items())
+            + f" (mean {100 * np.mean(rates):.1f}%, {time.time() - t0:.0f} s)",
+            flush=True,
+        )
         if args.json:  # after every mode (atomically), so that a stopped run keeps what it measured
             io_lib.write_json(args.json, result)
     return result

@@ -28,7 +28,9 @@ from dlsrl_jax import stats  # noqa: E402
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("run_dirs", type=pathlib.Path, nargs="+", help="run folders of one arm, each with agent_at_init.json")
+    p.add_argument(
+        "run_dirs", type=pathlib.Path, nargs="+", help="run folders of one arm, each with agent_at_init.json"
+    )
     p.add_argument("--mode", default="sample", help="the agent_at_init.py eval mode to read (default: sample)")
     p.add_argument("--json", type=pathlib.Path, default=None, help="write the results here")
     args = p.parse_args(argv)
@@ -46,8 +48,11 @@ def load_arm(run_dirs: list[pathlib.Path], mode: str) -> tuple[list[int], np.nda
         if mode not in at_init["modes"]:
             raise ValueError(f"{d}: agent_at_init.json has modes {sorted(at_init['modes'])}, not {mode!r}")
         for agent in io_lib.read_json(d / "config.json")["agents"]:
-            rows = [r for r in io_lib.read_metrics(pathlib.Path(agent["dir"]) / "metrics.jsonl")
-                    if r.get("policy") == "agent"]
+            rows = [
+                r
+                for r in io_lib.read_metrics(pathlib.Path(agent["dir"]) / "metrics.jsonl")
+                if r.get("policy") == "agent"
+            ]
             s = np.asarray([r["env_steps"] for r in rows], np.float64)
             if steps is not None and not np.array_equal(s, steps):
                 raise ValueError(f"{agent['dir']}: evaluated at {s.tolist()}, the others at {steps.tolist()}")
@@ -62,19 +67,29 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     seeds, steps, init, trained = load_arm(args.run_dirs, args.mode)
     untrained = stats.estimate(stats.mean_of, [init])
-    print(f"seeds {seeds}, {init.shape[-1]} reporting episodes each; untrained ({args.mode}): "
-          f"{100 * untrained.value:.1f} % [{100 * untrained.low:.1f}, {100 * untrained.high:.1f}], per seed "
-          + " / ".join(f"{100 * v:.0f}" for v in untrained.per_seed))
+    print(
+        f"seeds {seeds}, {init.shape[-1]} reporting episodes each; untrained ({args.mode}): "
+        f"{100 * untrained.value:.1f} % [{100 * untrained.low:.1f}, {100 * untrained.high:.1f}], per seed "
+        + " / ".join(f"{100 * v:.0f}" for v in untrained.per_seed)
+    )
     points = []
     for p, step in enumerate(steps):
         est = stats.estimate(stats.mean_of, [trained[:, p]])
         diff = stats.difference(stats.mean_of, [trained[:, p]], [init])
         points.append(dict(env_steps=float(step), trained=est.to_json(), minus_untrained=list(diff)))
-        print(f"  {int(step):>7,} env steps: {100 * est.value:5.1f} % (" + " / ".join(
-            f"{100 * v:.0f}" for v in est.per_seed) + f"), minus untrained {100 * diff[0]:+.1f} "
-              f"[{100 * diff[1]:+.1f}, {100 * diff[2]:+.1f}] points")
-    result = dict(run_dirs=[str(d) for d in args.run_dirs], mode=args.mode, seeds=seeds,
-                  untrained=untrained.to_json(), points=points)
+        print(
+            f"  {int(step):>7,} env steps: {100 * est.value:5.1f} % ("
+            + " / ".join(f"{100 * v:.0f}" for v in est.per_seed)
+            + f"), minus untrained {100 * diff[0]:+.1f} "
+            f"[{100 * diff[1]:+.1f}, {100 * diff[2]:+.1f}] points"
+        )
+    result = dict(
+        run_dirs=[str(d) for d in args.run_dirs],
+        mode=args.mode,
+        seeds=seeds,
+        untrained=untrained.to_json(),
+        points=points,
+    )
     if args.json:
         io_lib.write_json(args.json, result)
     return result

@@ -39,6 +39,7 @@ def port_response(env_name: str, physics: dict) -> dict:
     import jax.numpy as jnp
 
     import envs
+
     env = envs.make(env_name, **physics)
     s0 = jax.jit(env.reset)(jax.random.PRNGKey(0))
 
@@ -48,6 +49,7 @@ def port_response(env_name: str, physics: dict) -> dict:
             s = env.step(s, a)
             d = s.pipeline_state
             return s, (env.eef_pos(d), env.eef_quat(d), env.gripper_qpos(d))
+
         return jax.lax.scan(body, s0, actions)[1]
 
     def travel(actions, axis):
@@ -61,11 +63,14 @@ def port_response(env_name: str, physics: dict) -> dict:
     quats = np.concatenate([np.asarray(env.eef_quat(s0.pipeline_state))[None], quats])
     rot = 2 * np.arccos(np.clip(np.abs(np.sum(quats[1:] * quats[:-1], axis=1)), 0, 1))
     fingers = np.asarray(roll(jnp.asarray(command(grip=1.0, steps=20)))[2])[:, 0]
-    return {"x_held_10_then_release_dx": held.tolist(), "x_single_step_dx": single.tolist(),
-            "x_single_step_total": float(single.sum()), "rz_held_5_then_release_rad": rot.tolist(),
-            "gripper_qpos_at_reset": np.asarray(s0.obs[-2:]).tolist(),
-            "gripper_close_from_reset_left_per_step":
-                np.diff(np.concatenate([[float(s0.obs[-2])], fingers])).tolist()}
+    return {
+        "x_held_10_then_release_dx": held.tolist(),
+        "x_single_step_dx": single.tolist(),
+        "x_single_step_total": float(single.sum()),
+        "rz_held_5_then_release_rad": rot.tolist(),
+        "gripper_qpos_at_reset": np.asarray(s0.obs[-2:]).tolist(),
+        "gripper_close_from_reset_left_per_step": np.diff(np.concatenate([[float(s0.obs[-2])], fingers])).tolist(),
+    }
 
 
 def summary_rows(ours: dict, ref: dict) -> list[tuple[str, float, float]]:
@@ -75,25 +80,34 @@ def summary_rows(ours: dict, ref: dict) -> list[tuple[str, float, float]]:
     g = ref["gripper_qpos_at_reset"][0] + np.cumsum(ref["gripper_close_from_reset_left_per_step"])
     og = ours["gripper_qpos_at_reset"][0] + np.cumsum(ours["gripper_close_from_reset_left_per_step"])
     closed = lambda q, q0: int(np.argmax(q < 0.1 * q0)) + 1  # noqa: E731
-    return [("held a[0]=1: travel in step 1 (m)", rh[0], h[0]),
-            ("held a[0]=1: travel per step, steps 5-10 (m)", rh[4:10].mean(), h[4:10].mean()),
-            ("coast after the command stops (m)", rh[10:].sum(), h[10:].sum()),
-            ("single a[0]=1: total travel (m)", ref["x_single_step_total"], ours["x_single_step_total"]),
-            ("held a[5]=1: rotation per step, steps 2-5 (rad)", rr[1:5].mean(), r[1:5].mean()),
-            ("rotation after the command stops (rad)", rr[5:].sum(), r[5:].sum()),
-            ("finger qpos at reset (m)", ref["gripper_qpos_at_reset"][0], ours["gripper_qpos_at_reset"][0]),
-            ("steps to 90 % closed from reset", closed(g, ref["gripper_qpos_at_reset"][0]),
-             closed(og, ours["gripper_qpos_at_reset"][0]))]
+    return [
+        ("held a[0]=1: travel in step 1 (m)", rh[0], h[0]),
+        ("held a[0]=1: travel per step, steps 5-10 (m)", rh[4:10].mean(), h[4:10].mean()),
+        ("coast after the command stops (m)", rh[10:].sum(), h[10:].sum()),
+        ("single a[0]=1: total travel (m)", ref["x_single_step_total"], ours["x_single_step_total"]),
+        ("held a[5]=1: rotation per step, steps 2-5 (rad)", rr[1:5].mean(), r[1:5].mean()),
+        ("rotation after the command stops (rad)", rr[5:].sum(), r[5:].sum()),
+        ("finger qpos at reset (m)", ref["gripper_qpos_at_reset"][0], ours["gripper_qpos_at_reset"][0]),
+        (
+            "steps to 90 % closed from reset",
+            closed(g, ref["gripper_qpos_at_reset"][0]),
+            closed(og, ours["gripper_qpos_at_reset"][0]),
+        ),
+    ]
 
 
 def plot(ours: dict, ref: dict, path: str, title: str) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    keys = [("x_held_10_then_release_dx", "held a[0]=1 for 10 steps, then 0", "eef travel per step (m)"),
-            ("x_single_step_dx", "a[0]=1 for one step, then 0", "eef travel per step (m)"),
-            ("rz_held_5_then_release_rad", "held a[5]=1 for 5 steps, then 0", "rotation per step (rad)"),
-            ("gripper_close_from_reset_left_per_step", "close from reset (g: 0 -> 1)", "finger travel (m)")]
+
+    keys = [
+        ("x_held_10_then_release_dx", "held a[0]=1 for 10 steps, then 0", "eef travel per step (m)"),
+        ("x_single_step_dx", "a[0]=1 for one step, then 0", "eef travel per step (m)"),
+        ("rz_held_5_then_release_rad", "held a[5]=1 for 5 steps, then 0", "rotation per step (rad)"),
+        ("gripper_close_from_reset_left_per_step", "close from reset (g: 0 -> 1)", "finger travel (m)"),
+    ]
     fig, axes = plt.subplots(1, 4, figsize=(16, 3.4))
     for ax, (k, name, ylabel) in zip(axes, keys):
         ax.plot(np.arange(1, len(ref[k]) + 1), ref[k], "o-", label="robosuite 1.5.2 (Panda + OSC_POSE)")
@@ -125,8 +139,9 @@ def main():
     for name, r, o in summary_rows(ours, ref):
         print(f"| {name} | {r:.4g} | {o:.4g} | {o / r:.2f} |")
     if args.out:
-        plot(ours, ref, args.out, f"{args.env} vs robosuite {TASK_FILE[args.env]}"
-             + (f" ({physics})" if physics else ""))
+        plot(
+            ours, ref, args.out, f"{args.env} vs robosuite {TASK_FILE[args.env]}" + (f" ({physics})" if physics else "")
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(ours, f, indent=1)

@@ -37,8 +37,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. lift_mjx")
     p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"))
-    p.add_argument("--lambdas", default=DEFAULT_LAMBDAS,
-                   help=f"comma-separated lambda_inj values, each in (0, 10] (default {DEFAULT_LAMBDAS})")
+    p.add_argument(
+        "--lambdas",
+        default=DEFAULT_LAMBDAS,
+        help=f"comma-separated lambda_inj values, each in (0, 10] (default {DEFAULT_LAMBDAS})",
+    )
     p.add_argument("--observations", type=int, default=256, help="reset observations (1..4096)")
     p.add_argument("--seed", type=int, default=0, help="seed of the resets and draws (>= 0)")
     p.add_argument("--json", default=None, help="also write the result here")
@@ -71,8 +74,7 @@ def noisy_inputs(policy, chunk, key):
     if cfg.kind == "diffusion":
         abar = diffusion.cosine_alphas_cumprod(cfg.num_train_steps)
         steps = diffusion.ddim_timesteps(cfg.num_train_steps, cfg.num_sample_steps)
-        return [(np.sqrt(abar[t]) * chunk + np.sqrt(1.0 - abar[t]) * eps,
-                 jnp.full((batch,), float(t))) for t in steps]
+        return [(np.sqrt(abar[t]) * chunk + np.sqrt(1.0 - abar[t]) * eps, jnp.full((batch,), float(t))) for t in steps]
     times = np.arange(cfg.num_sample_steps) / cfg.num_sample_steps
     return [((1.0 - t) * eps + t * chunk, jnp.full((batch,), t * flow.FLOW_TIME_SCALE)) for t in times]
 
@@ -90,9 +92,8 @@ def hidden_state_rms(policy, obs, z, key) -> list[float]:
 
     @jax.jit  # one compile for every step: x_t and time keep their shapes
     def block_rms(x_t, time):
-        _, blocks = transformer.transformer_hidden_states(params["net"], cfg, obs_n, x_t, time,
-                                                          return_all=True)
-        action = blocks[:, :, transformer.NUM_CONTEXT_TOKENS:]  # (L, B, N_a, d_h)
+        _, blocks = transformer.transformer_hidden_states(params["net"], cfg, obs_n, x_t, time, return_all=True)
+        action = blocks[:, :, transformer.NUM_CONTEXT_TOKENS :]  # (L, B, N_a, d_h)
         return jnp.sqrt(jnp.mean(jnp.square(action), axis=-1)).mean(axis=(1, 2))
 
     chunk = jax.jit(policy.sample_normalized)(params, obs, z)
@@ -128,19 +129,33 @@ def main(argv=None) -> dict:
     sample = jax.jit(lambda noise, delta: policy.sample(policy.params, obs, noise, delta))
     base = sample(z, None)
     hidden = hidden_state_rms(policy, obs, z, k_x)
-    result = dict(env=a.env, generator=a.generator, observations=n, hidden_state_rms_per_block=hidden,
-                  base_spread=rms(sample(z2, None) - base), rows=[])
-    print(f"{a.env} {a.generator}: action-token hidden-state RMS per block "
-          f"{' / '.join(f'{r:.2f}' for r in hidden)}; base policy's spread between two noise draws "
-          f"{result['base_spread']:.4f} (RMS action change)")
+    result = dict(
+        env=a.env,
+        generator=a.generator,
+        observations=n,
+        hidden_state_rms_per_block=hidden,
+        base_spread=rms(sample(z2, None) - base),
+        rows=[],
+    )
+    print(
+        f"{a.env} {a.generator}: action-token hidden-state RMS per block "
+        f"{' / '.join(f'{r:.2f}' for r in hidden)}; base policy's spread between two noise draws "
+        f"{result['base_spread']:.4f} (RMS action change)"
+    )
     for lam in a.lambdas:
-        row = dict(lambda_inj=lam, delta_rms_over_hidden_rms=lam / min(hidden),
-                   action_change_corners=rms(sample(z, broadcast(lam * corners)) - base),
-                   action_change_uniform=rms(sample(z, broadcast(lam * uniform)) - base))
+        row = dict(
+            lambda_inj=lam,
+            delta_rms_over_hidden_rms=lam / min(hidden),
+            action_change_corners=rms(sample(z, broadcast(lam * corners)) - base),
+            action_change_uniform=rms(sample(z, broadcast(lam * uniform)) - base),
+        )
         result["rows"].append(row)
-        print(f"lambda_inj {lam:<6g} |delta| / |h| <= {row['delta_rms_over_hidden_rms']:.3f}  action change: "
-              f"f at the corners {row['action_change_corners']:.4f}, f ~ U[-1, 1] "
-              f"{row['action_change_uniform']:.4f}", flush=True)
+        print(
+            f"lambda_inj {lam:<6g} |delta| / |h| <= {row['delta_rms_over_hidden_rms']:.3f}  action change: "
+            f"f at the corners {row['action_change_corners']:.4f}, f ~ U[-1, 1] "
+            f"{row['action_change_uniform']:.4f}",
+            flush=True,
+        )
         if a.json:  # after every row: an interrupted run keeps what it measured
             pathlib.Path(a.json).write_text(json.dumps(result, indent=1))
     return result

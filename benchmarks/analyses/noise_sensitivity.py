@@ -1,8 +1,8 @@
 """Success of a shipped base policy when its initial noise is scaled: z = s N(0, I).
 
 --noise replaces N(0, I) by the noise a DSRL-style actor with noise bound m draws:
-`tanh:M` is z = M tanh(eps / M), eps ~ N(0, I), the untrained actor head (agent.py's
-squashed Gaussian with a zero output); `uniform:M` is z ~ U[-M, M], the most entropy the
+`tanh:M` is z = M tanh(eps / M), eps ~ N(0, I), the untrained actor head (the
+ScaledTanhNormal of dlsrl_jax/algos/dlsrl/distributions.py with a zero output); `uniform:M` is z ~ U[-M, M], the most entropy the
 bound allows, where an entropy bonus drives an actor it outweighs.
 
 A frozen policy that only succeeds near s = 1 leaves a noise-steering agent
@@ -32,14 +32,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. lift_mjx")
     p.add_argument("--generator", required=True, choices=("diffusion", "flow"))
-    p.add_argument("--scales", default="0,0.6,0.8,1.0,1.2",
-                   help="comma-separated noise scales s, each in [0, 10]")
+    p.add_argument("--scales", default="0,0.6,0.8,1.0,1.2", help="comma-separated noise scales s, each in [0, 10]")
     p.add_argument("--episodes", type=int, default=200, help="episodes per scale (1..5000)")
-    p.add_argument("--seed", type=int, default=None,
-                   help="episode seed (default: the policy's eval seed)")
-    p.add_argument("--noise", default="normal",
-                   help="comma-separated noise distributions, each normal, tanh:M or uniform:M "
-                        "(M in (0, 10]); every scale is run with each")
+    p.add_argument("--seed", type=int, default=None, help="episode seed (default: the policy's eval seed)")
+    p.add_argument(
+        "--noise",
+        default="normal",
+        help="comma-separated noise distributions, each normal, tanh:M or uniform:M "
+        "(M in (0, 10]); every scale is run with each",
+    )
     p.add_argument("--json", default=None, help="also write the rows here")
     a = p.parse_args(argv)
     try:
@@ -81,12 +82,14 @@ def noise_sampler(kind: str, bound: float | None):
     import jax
     import jax.numpy as jnp
 
-    from dlsrl_jax import agent
+    from dlsrl_jax.algos.dlsrl.distributions import ScaledTanhNormal
 
     if kind == "tanh":
+
         def untrained_actor(key, shape):
             zero = jnp.zeros(shape)
-            return agent._squashed_gaussian(key, zero, zero, jnp.float32(bound), False, -5.0)[0]
+            return ScaledTanhNormal.from_head(zero, zero, jnp.float32(bound), -5.0).sample(key).value
+
         return untrained_actor
     if kind == "uniform":
         return lambda key, shape: jax.random.uniform(key, shape, minval=-bound, maxval=bound)
@@ -102,14 +105,18 @@ def main(argv=None) -> list[dict]:
     seed = a.seed if a.seed is not None else int(policy.metadata["eval"]["seed"])
     rows = []
     for kind, bound in a.noise:
-        run = episode_evaluator(policy, a.env, a.episodes, batch_size=min(200, a.episodes),
-                                noise=noise_sampler(kind, bound))
+        run = episode_evaluator(
+            policy, a.env, a.episodes, batch_size=min(200, a.episodes), noise=noise_sampler(kind, bound)
+        )
         name = kind if bound is None else f"{kind}:{bound:g}"
         for s in a.scales:
             r = run(policy.params, seed, s)
             rows.append(dict(env=a.env, generator=a.generator, noise=name, noise_scale=s, **r))
-            print(f"{a.env} {a.generator} noise {name} s={s:<4} success {r['success_rate']:.3f} "
-                  f"mean length {r['mean_episode_length']:.1f} ({r['eval_seconds']} s)", flush=True)
+            print(
+                f"{a.env} {a.generator} noise {name} s={s:<4} success {r['success_rate']:.3f} "
+                f"mean length {r['mean_episode_length']:.1f} ({r['eval_seconds']} s)",
+                flush=True,
+            )
             if a.json:  # after every row: an interrupted run keeps what it measured
                 pathlib.Path(a.json).write_text(json.dumps(rows, indent=1))
     return rows

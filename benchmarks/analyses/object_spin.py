@@ -33,8 +33,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. can_mjx")
     p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"))
     p.add_argument("--episodes", type=int, default=200, help="episodes (1..5000)")
-    p.add_argument("--batch-size", type=int, default=200, help="episodes per compiled batch (1..1000); "
-                   "the episodes depend on it, and 200 gives the shipped evaluation's")
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=200,
+        help="episodes per compiled batch (1..1000); the episodes depend on it, and 200 gives the shipped evaluation's",
+    )
     p.add_argument("--seed", type=int, default=None, help="episode seed (default: the policy's eval seed)")
     p.add_argument("--json", default=None, help="also write the result here")
     a = p.parse_args(argv)
@@ -74,15 +78,21 @@ def main(argv=None) -> dict:
     for i, k in enumerate(keys):
         parts.append([np.asarray(x) for x in evaluate(policy.params, k)])
         print(f"batch {i + 1}/{len(keys)} done ({time.time() - t0:.0f} s)", flush=True)
-    success, length, peak = (np.concatenate(p)[:a.episodes] for p in zip(*parts))
+    success, length, peak = (np.concatenate(p)[: a.episodes] for p in zip(*parts))
     speed, unstable = peak[:, 0], peak[:, 1] > 0
-    result = {"env": a.env, "generator": a.generator, "episodes": a.episodes, "seed": seed,
-              "success_rate": float(success.mean()), "mean_episode_length": float(length.mean()),
-              "unstable_episodes": int(unstable.sum()),
-              "episodes_above": {f"{t:g}": int((speed > t).sum()) for t in THRESHOLDS},
-              "peak_speed_percentiles": {f"p{q}": float(np.percentile(speed, q)) for q in (50, 90, 99, 100)},
-              "successful_episodes_above_30": int((success & (speed > 30)).sum()),
-              "seconds": round(time.time() - t0, 1)}
+    result = {
+        "env": a.env,
+        "generator": a.generator,
+        "episodes": a.episodes,
+        "seed": seed,
+        "success_rate": float(success.mean()),
+        "mean_episode_length": float(length.mean()),
+        "unstable_episodes": int(unstable.sum()),
+        "episodes_above": {f"{t:g}": int((speed > t).sum()) for t in THRESHOLDS},
+        "peak_speed_percentiles": {f"p{q}": float(np.percentile(speed, q)) for q in (50, 90, 99, 100)},
+        "successful_episodes_above_30": int((success & (speed > 30)).sum()),
+        "seconds": round(time.time() - t0, 1),
+    }
     print(json.dumps(result, indent=1))
     if a.json:
         pathlib.Path(a.json).write_text(json.dumps(result, indent=1))

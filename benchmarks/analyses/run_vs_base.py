@@ -45,8 +45,15 @@ def summarise(rows_by_seed: dict[int, list[dict]]) -> list[dict]:
         base = np.asarray([rows_by_seed[s][0]["reporting_success"] for s in seeds], np.float64)
         r, q = stats.estimate(stats.mean_of, (rep,)), stats.estimate(stats.mean_of, (sel,))
         gain = stats.difference(stats.mean_of, (rep,), (base,))
-        table.append(dict(env_steps=int(rows_by_seed[seeds[0]][p]["env_steps"]), seeds=seeds,
-                          reporting=r.to_json(), selection=q.to_json(), gain_over_base=list(gain)))
+        table.append(
+            dict(
+                env_steps=int(rows_by_seed[seeds[0]][p]["env_steps"]),
+                seeds=seeds,
+                reporting=r.to_json(),
+                selection=q.to_json(),
+                gain_over_base=list(gain),
+            )
+        )
     return table
 
 
@@ -62,10 +69,12 @@ def main(argv=None) -> list[dict]:
     pct = lambda v: f"{100 * v:.1f}"  # noqa: E731
     for row in table:
         r, q, g = row["reporting"], row["selection"], row["gain_over_base"]
-        print(f"{row['env_steps']:>7} env steps: reporting {pct(r['value'])} % [{pct(r['low'])}, "
-              f"{pct(r['high'])}] per seed {' / '.join(pct(v) for v in r['per_seed'])}; selection "
-              f"{pct(q['value'])} % ({' / '.join(pct(v) for v in q['per_seed'])}); gain over base "
-              f"{pct(g[0])} points [{pct(g[1])}, {pct(g[2])}]")
+        print(
+            f"{row['env_steps']:>7} env steps: reporting {pct(r['value'])} % [{pct(r['low'])}, "
+            f"{pct(r['high'])}] per seed {' / '.join(pct(v) for v in r['per_seed'])}; selection "
+            f"{pct(q['value'])} % ({' / '.join(pct(v) for v in q['per_seed'])}); gain over base "
+            f"{pct(g[0])} points [{pct(g[1])}, {pct(g[2])}]"
+        )
     if a.json:
         pathlib.Path(a.json).parent.mkdir(parents=True, exist_ok=True)
         pathlib.Path(a.json).write_text(json.dumps(table, indent=1))

@@ -80,7 +80,7 @@
 #   with --resume when the folder holds a checkpoint (a warm machine), for TRAIN_TIMEOUT (default
 #   540). Returns train.log and metrics.tar (each agent's metrics.jsonl and config; no
 #   checkpoints). E.g. NAME=can_collapse TRAIN_ARGS="--env=can_mjx --algo=dlsrl --preset=gpu
-#   --seeds=2 --initial-random-iterations=250 --steps=200000 --sweep noise_magnitude=1.0,2.5"
+#   --seeds=2 --initial-rollout-iterations=250 --steps=200000 --sweep noise_magnitude=1.0,2.5"
 source benchmarks/gpu/setup.sh || exit 1
 MODE=${MODE:-experiment}
 T0=$SECONDS

@@ -24,11 +24,14 @@ def make(cfg, env, policy) -> Algorithm:
     """The algorithm `cfg.algo` for the frozen `policy` on `env`."""
     if cfg.algo == "jsrl":
         from dlsrl_jax.algos import jsrl
+
         return jsrl.make(cfg, env, policy)
     if cfg.algo == "dppo":
         from dlsrl_jax.algos import dppo
+
         return dppo.make(cfg, env, policy)
     from dlsrl_jax.algos import dlsrl_family
+
     return dlsrl_family.make(cfg, env, policy)
 
 

@@ -8,7 +8,8 @@ hyperparameter that can be swept inside one compiled program.
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -41,8 +42,12 @@ class MLP(nn.Module):
         if self.out_init_std is None:
             head = nn.Dense(self.out_dim, **dense)
         else:
-            head = nn.Dense(self.out_dim, kernel_init=nn.initializers.normal(self.out_init_std),
-                            bias_init=nn.initializers.zeros, **dense)
+            head = nn.Dense(
+                self.out_dim,
+                kernel_init=nn.initializers.normal(self.out_init_std),
+                bias_init=nn.initializers.zeros,
+                **dense,
+            )
         return head(x)
 
 

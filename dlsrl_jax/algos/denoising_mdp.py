@@ -49,8 +49,10 @@ class DenoisingMDP:
 
     def __post_init__(self):
         if not 1 <= self.ft_steps <= self.num_train_steps:
-            raise ValueError(f"dppo_ft_steps={self.ft_steps}: the base policy has {self.num_train_steps} "
-                             f"DDPM steps; allowed: 1 .. {self.num_train_steps}")
+            raise ValueError(
+                f"dppo_ft_steps={self.ft_steps}: the base policy has {self.num_train_steps} "
+                f"DDPM steps; allowed: 1 .. {self.num_train_steps}"
+            )
 
 
 def ddpm_schedule(num_train_steps: int) -> dict[str, np.ndarray]:
@@ -60,10 +62,13 @@ def ddpm_schedule(num_train_steps: int) -> dict[str, np.ndarray]:
     beta = 1.0 - abar / abar_prev
     var = beta * (1.0 - abar_prev) / (1.0 - abar)
     var_clipped = np.concatenate([var[1:2], var[1:]])  # k = 0 has variance 0; DDPM clips it
-    return dict(sqrt_abar=np.sqrt(abar), sqrt_one_minus_abar=np.sqrt(1.0 - abar),
-                c0=np.sqrt(abar_prev) * beta / (1.0 - abar),
-                c1=np.sqrt(1.0 - beta) * (1.0 - abar_prev) / (1.0 - abar),
-                std=np.sqrt(var_clipped))
+    return dict(
+        sqrt_abar=np.sqrt(abar),
+        sqrt_one_minus_abar=np.sqrt(1.0 - abar),
+        c0=np.sqrt(abar_prev) * beta / (1.0 - abar),
+        c1=np.sqrt(1.0 - beta) * (1.0 - abar_prev) / (1.0 - abar),
+        std=np.sqrt(var_clipped),
+    )
 
 
 def _const(mdp: DenoisingMDP, name: str, k: jax.Array) -> jax.Array:
@@ -71,8 +76,7 @@ def _const(mdp: DenoisingMDP, name: str, k: jax.Array) -> jax.Array:
     return jnp.asarray(ddpm_schedule(mdp.num_train_steps)[name], jnp.float32)[k][:, None, None]
 
 
-def step_mean(net_params: Params, mdp: DenoisingMDP, obs_n: jax.Array, x: jax.Array,
-              k: jax.Array) -> jax.Array:
+def step_mean(net_params: Params, mdp: DenoisingMDP, obs_n: jax.Array, x: jax.Array, k: jax.Array) -> jax.Array:
     """mu(x_k, o, k) of one DDPM step for every row (obs_n normalised, k (B,) int32)."""
     eps = transformer_apply(net_params, mdp.net, obs_n, x, k.astype(jnp.float32))
     x0 = (x - _const(mdp, "sqrt_one_minus_abar", k) * eps) / _const(mdp, "sqrt_abar", k)
@@ -85,8 +89,7 @@ def step_std(mdp: DenoisingMDP, k: jax.Array, floor: float) -> jax.Array:
     return jnp.maximum(_const(mdp, "std", k), floor)
 
 
-def _run_steps(net_params, mdp: DenoisingMDP, obs_n, x, steps: np.ndarray, noise, floor: float,
-               noiseless_last: bool):
+def _run_steps(net_params, mdp: DenoisingMDP, obs_n, x, steps: np.ndarray, noise, floor: float, noiseless_last: bool):
     """DDPM steps `steps` (static, descending) from x; returns (x, every step's output)."""
     batch = obs_n.shape[0]
 
@@ -102,8 +105,15 @@ def _run_steps(net_params, mdp: DenoisingMDP, obs_n, x, steps: np.ndarray, noise
     return jax.lax.scan(one, x, (jnp.asarray(steps, jnp.int32), noise))
 
 
-def sample_chain(base_net: Params, ft_net: Params, mdp: DenoisingMDP, obs_n: jax.Array, key,
-                 floor: float | None = None, noiseless_last: bool = False):
+def sample_chain(
+    base_net: Params,
+    ft_net: Params,
+    mdp: DenoisingMDP,
+    obs_n: jax.Array,
+    key,
+    floor: float | None = None,
+    noiseless_last: bool = False,
+):
     """(action chunk x_0 (B, H, d_a), chain (B, K'+1, H, d_a)): frozen steps by phi, the last K' by theta.
 
     floor: the std floor (default mdp.min_std, the training sampler); DPPO's evaluation
@@ -115,10 +125,19 @@ def sample_chain(base_net: Params, ft_net: Params, mdp: DenoisingMDP, obs_n: jax
     k_init, k_noise = jax.random.split(key)
     noise = jnp.clip(jax.random.normal(k_noise, (t,) + shape), -mdp.noise_clip, mdp.noise_clip)
     x = jax.random.normal(k_init, shape)
-    x, _ = _run_steps(jax.lax.stop_gradient(base_net), mdp, obs_n, x, np.arange(t - 1, kf - 1, -1),
-                      noise[:t - kf], floor, noiseless_last)
-    x_last, outputs = _run_steps(ft_net, mdp, obs_n, x, np.arange(kf - 1, -1, -1), noise[t - kf:],
-                                 floor, noiseless_last)
+    x, _ = _run_steps(
+        jax.lax.stop_gradient(base_net),
+        mdp,
+        obs_n,
+        x,
+        np.arange(t - 1, kf - 1, -1),
+        noise[: t - kf],
+        floor,
+        noiseless_last,
+    )
+    x_last, outputs = _run_steps(
+        ft_net, mdp, obs_n, x, np.arange(kf - 1, -1, -1), noise[t - kf :], floor, noiseless_last
+    )
     chain = jnp.concatenate([x[None], outputs], axis=0)
     return x_last, jnp.swapaxes(chain, 0, 1)
 

@@ -50,6 +50,7 @@ def eval_latents(spec: AgentSpec, params, hp, base, obs, keys, deterministic: bo
     "sample", the default; its squashed means with "mean"). One compiled program
     serves both.
     """
+
     def one(o, k):
         prior = prior_latents(spec, 1, k).z[0]
         if not spec.learns:
@@ -64,6 +65,31 @@ def eval_latents(spec: AgentSpec, params, hp, base, obs, keys, deterministic: bo
     return jax.vmap(one)(obs, keys)
 
 
+def _collection_act(spec, policy, inject_mask, initial_noise_clip: float, scaled):
+    """act(state, hp, gen_params, obs, keys, in_initial_rollouts): the training envs' chunks.
+
+    In the initial rollouts the base policy acts: z ~ N(0, I) (clipped to
+    [-initial_noise_clip, initial_noise_clip] unless 0) and no injection; after them the actor's
+    latents, with delta at the injection scale of `scaled(state, hp)`.
+    """
+
+    def act(state, hp, gen_params, obs, keys, in_initial_rollouts):
+        k_lat, k_prior = keys
+        hp = scaled(state, hp)
+        prior = prior_latents(spec, obs.shape[0], k_prior)
+        lat = actor_latents(spec, state.params.actor, hp, obs, k_lat)
+        prior_z = jnp.clip(prior.z, -initial_noise_clip, initial_noise_clip) if initial_noise_clip else prior.z
+        z = jnp.where(in_initial_rollouts, prior_z, lat.z)
+        delta = None
+        if spec.learns_u:  # the initial rollouts inject nothing (DLSRL: gate code -1, a gate of 1e-4)
+            f = adapter_features(spec, state.params.mapper, lat.u)
+            delta = jnp.where(in_initial_rollouts, 0.0, injection_delta(spec, f, hp.lambda_inj, lat.g))
+        actions = policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
+        return actions, ({} if spec.has_action_critic else {"z": z})
+
+    return act
+
+
 def make(cfg: TrainConfig, env, policy) -> Algorithm:
     """The DLSRL-family algorithm `cfg.algo` for `policy` on `env`."""
     del env
@@ -71,7 +97,7 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
     inject_mask = inject_mask_from(cfg, policy)
     n_envs = cfg.num_envs
     capacity = replay_lib.round_capacity(cfg.buffer_size, n_envs)
-    warmup = cfg.initial_random_iterations
+    initial_rollouts = cfg.initial_rollout_iterations
     updates_fn = replay_updates(spec, policy, inject_mask, cfg.utd, cfg.actor_delay_updates)
 
     def scaled(state, hp):
@@ -87,21 +113,6 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         params, opt = init_agent(spec, key, hp)
         return AlgoInit(params, opt, replay_lib.init_buffer(capacity, example_row(spec)))
 
-    def act(state, hp, gen_params, obs, keys, warm):
-        k_lat, k_prior = keys
-        hp = scaled(state, hp)
-        prior = prior_latents(spec, n_envs, k_prior)
-        lat = actor_latents(spec, state.params.actor, hp, obs, k_lat)
-        prior_z = prior.z if not cfg.initial_noise_clip else jnp.clip(prior.z, -cfg.initial_noise_clip,
-                                                                      cfg.initial_noise_clip)
-        z = jnp.where(warm, prior_z, lat.z)
-        delta = None
-        if spec.learns_u:  # the initial rollouts inject nothing (DLSRL: gate code -1, a gate of 1e-4)
-            f = adapter_features(spec, state.params.mapper, lat.u)
-            delta = jnp.where(warm, 0.0, injection_delta(spec, f, hp.lambda_inj, lat.g))
-        actions = policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
-        return actions, ({} if spec.has_action_critic else {"z": z})
-
     def store(state, hp, transition, aux):
         del hp
         return state.replace(buffer=replay_lib.add_rows(state.buffer, {**replay_row(transition), **aux}))
@@ -115,11 +126,18 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         return policy.sample(jax.lax.stop_gradient(gen_params), obs, z, delta, inject_mask)
 
     return Algorithm(
-        name=cfg.algo, learns=spec.learns, makes_updates=spec.learns and cfg.utd > 0,
-        metric_names=METRIC_NAMES, init=init, act=act, store=store,
-        update_due=lambda iteration: iteration >= warmup,
+        name=cfg.algo,
+        learns=spec.learns,
+        makes_updates=spec.learns and cfg.utd > 0,
+        metric_names=METRIC_NAMES,
+        init=init,
+        act=_collection_act(spec, policy, inject_mask, cfg.initial_noise_clip, scaled),
+        store=store,
+        update_due=lambda iteration: iteration >= initial_rollouts,
         update=lambda state, hp, gen_params, key: updates_fn(state, scaled(state, hp), gen_params, key),
-        eval_act=eval_act, diagnostics=diagnostics if spec.learns else None)
+        eval_act=eval_act,
+        diagnostics=diagnostics if spec.learns else None,
+    )
 
 
 REPORT_BATCH = 256
@@ -140,8 +158,10 @@ def injection_report(spec: AgentSpec, policy, inject_mask, state, hp, gen_params
     obs = replay_lib.sample_rows(state.buffer, k_batch, REPORT_BATCH)["obs"]
     lat = actor_latents(spec, state.params.actor, hp, obs, k_lat)
     saturated = lambda x, bound=1.0: jnp.mean((jnp.abs(x) > 0.99 * bound).astype(jnp.float32))  # noqa: E731
-    out = dict(runtime_scale=hp.lambda_inj, noise_saturation=saturated(lat.z, hp.noise_magnitude)
-               if spec.learns_z else jnp.zeros(()))
+    out = dict(
+        runtime_scale=hp.lambda_inj,
+        noise_saturation=saturated(lat.z, hp.noise_magnitude) if spec.learns_z else jnp.zeros(()),
+    )
     if not spec.learns_u:
         return out
     f = adapter_features(spec, state.params.mapper, lat.u)
@@ -150,10 +170,16 @@ def injection_report(spec: AgentSpec, policy, inject_mask, state, hp, gen_params
     hidden = policy.action_token_rms(jax.lax.stop_gradient(gen_params), obs, lat.z)
     blocks = [i for i in range(policy.num_blocks) if inject_mask is None or float(inject_mask[i]) > 0]
     delta_rms = jnp.sqrt(jnp.mean(jnp.square(delta)))
-    out.update(delta_rms=delta_rms, feature_norm=jnp.mean(jnp.linalg.norm(feature, axis=-1)),
-               delta_to_hidden_rms=delta_rms / jnp.mean(hidden[jnp.asarray(blocks)]),
-               **{f"hidden_rms_block{i}": hidden[i] for i in blocks})
+    out.update(
+        delta_rms=delta_rms,
+        feature_norm=jnp.mean(jnp.linalg.norm(feature, axis=-1)),
+        delta_to_hidden_rms=delta_rms / jnp.mean(hidden[jnp.asarray(blocks)]),
+        **{f"hidden_rms_block{i}": hidden[i] for i in blocks},
+    )
     if spec.published:
-        out.update(gate_mean=jnp.mean(adapter_lib.gate(spec.adapter, lat.g)), control_saturation=saturated(lat.u),
-                   gate_saturation=saturated(lat.g))
+        out.update(
+            gate_mean=jnp.mean(adapter_lib.gate(spec.adapter, lat.g)),
+            control_saturation=saturated(lat.u),
+            gate_saturation=saturated(lat.g),
+        )
     return out

@@ -6,7 +6,7 @@ and an observation-only value MLP. Collection samples DDPM chains whose last
 K' steps use theta (denoising_mdp.py); one *round* is `dppo_rollout_steps`
 vectorised chunk steps, stored in a rollout buffer of that many x N rows. At
 the end of a round (the scaffold's update is due every round, except for rounds
-that end within `initial_random_iterations`: those are collected by theta = phi
+that end within `initial_rollout_iterations`: those are collected by theta = phi
 and not learned from; the presets set 0):
 
 1. values V(o), V(o') and the old per-element log-probabilities of the
@@ -162,9 +162,12 @@ def surrogate_loss(actor, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, batch: dict):
     clip = jnp.asarray(clip_coefficients(ppo, mdp.ft_steps), jnp.float32)[None]
     unclipped = -adv * ratio
     clipped = -adv * jnp.clip(ratio, 1.0 - clip, 1.0 + clip)
-    aux = dict(ratio_mean=jnp.mean(ratio), approx_kl=jnp.mean((ratio - 1.0) - log_ratio),
-               clip_fraction=jnp.mean((jnp.abs(ratio - 1.0) > clip).astype(jnp.float32)),
-               unclipped_loss=jnp.mean(unclipped))
+    aux = dict(
+        ratio_mean=jnp.mean(ratio),
+        approx_kl=jnp.mean((ratio - 1.0) - log_ratio),
+        clip_fraction=jnp.mean((jnp.abs(ratio - 1.0) > clip).astype(jnp.float32)),
+        unclipped_loss=jnp.mean(unclipped),
+    )
     return jnp.mean(jnp.maximum(unclipped, clipped)), aux
 
 
@@ -181,21 +184,34 @@ def round_data(state, hp, gen_params, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, v
     next_values = value_net.apply(state.params.value, normalizer.normalize_obs(stats, rows["next_obs"]))
     old_logp = jax.lax.map(
         lambda r: reduce_logprobs(mdp_lib.chain_logprobs(state.params.actor, mdp, r[0][None], r[1][None]))[0],
-        (obs_n, rows["chain"]), batch_size=ppo.microbatch or ppo.minibatch)
+        (obs_n, rows["chain"]),
+        batch_size=ppo.microbatch or ppo.minibatch,
+    )
     by_time = lambda x: x.reshape((ppo.rollout_steps, n_envs) + x.shape[1:])  # noqa: E731
-    adv, returns = gae(by_time(rows["reward"]), by_time(jnp.power(hp.discount, rows["discount_steps"])),
-                       by_time(rows["terminal"]), by_time(rows["done"]), by_time(values),
-                       by_time(next_values), ppo.gae_lambda)
-    return dict(obs_n=obs_n, chain=rows["chain"], old_logp=jax.lax.stop_gradient(old_logp),
-                values=values, advantage=adv.reshape(-1), returns=returns.reshape(-1))
+    adv, returns = gae(
+        by_time(rows["reward"]),
+        by_time(jnp.power(hp.discount, rows["discount_steps"])),
+        by_time(rows["terminal"]),
+        by_time(rows["done"]),
+        by_time(values),
+        by_time(next_values),
+        ppo.gae_lambda,
+    )
+    return dict(
+        obs_n=obs_n,
+        chain=rows["chain"],
+        old_logp=jax.lax.stop_gradient(old_logp),
+        values=values,
+        advantage=adv.reshape(-1),
+        returns=returns.reshape(-1),
+    )
 
 
 def _select(flag, new, old):
     return jax.tree.map(lambda n, o: jnp.where(flag, n, o), new, old)
 
 
-def minibatch_gradients(params: DppoParams, batch: dict, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec,
-                        value_net):
+def minibatch_gradients(params: DppoParams, batch: dict, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net):
     """((g_actor, g_value), (policy loss, value loss, aux)) of one minibatch.
 
     With ppo.microbatch set, the minibatch's advantages are normalised over the whole
@@ -204,9 +220,9 @@ def minibatch_gradients(params: DppoParams, batch: dict, mdp: mdp_lib.DenoisingM
     activation memory of one chunk (the gpu preset's 7,500 x 10 Transformer passes ask
     for about 39 GB in one pass).
     """
+
     def grads(chunk):
-        (p_loss, aux), g_actor = jax.value_and_grad(surrogate_loss, has_aux=True)(params.actor, mdp, ppo,
-                                                                                   chunk)
+        (p_loss, aux), g_actor = jax.value_and_grad(surrogate_loss, has_aux=True)(params.actor, mdp, ppo, chunk)
         v_loss, g_value = jax.value_and_grad(lambda v: value_loss(value_net, v, chunk))(params.value)
         return (g_actor, g_value), (p_loss, v_loss, aux)
 
@@ -218,8 +234,7 @@ def minibatch_gradients(params: DppoParams, batch: dict, mdp: mdp_lib.DenoisingM
     return jax.tree.map(lambda x: jnp.mean(x, axis=0), jax.lax.map(grads, chunks))
 
 
-def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net,
-                   updates_before):
+def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net, updates_before):
     """One minibatch: an Adam step of theta (after the critic warm-up) and of the value.
 
     carry: (params, opt, stopped, count); a stopped round (approximate KL past the
@@ -231,27 +246,29 @@ def minibatch_step(carry, batch: dict, hp, mdp: mdp_lib.DenoisingMDP, ppo: PPOSp
     value, value_opt = adam_step(params.value, g_value, opt.value, hp.critic_lr)
     live = ~stopped
     actor_on = live & (updates_before + count >= ppo.actor_delay_updates)
-    params = DppoParams(actor=_select(actor_on, actor, params.actor),
-                        value=_select(live, value, params.value))
-    opt = DppoOptStates(actor=_select(actor_on, actor_opt, opt.actor),
-                        value=_select(live, value_opt, opt.value))
+    params = DppoParams(actor=_select(actor_on, actor, params.actor), value=_select(live, value, params.value))
+    opt = DppoOptStates(actor=_select(actor_on, actor_opt, opt.actor), value=_select(live, value_opt, opt.value))
     if ppo.target_kl > 0:
         stopped = stopped | (aux["approx_kl"] > ppo.target_kl)
-    metrics = dict(critic_loss=v_loss, actor_loss=p_loss, value_mean=jnp.mean(batch["values"]),
-                   approx_kl=aux["approx_kl"], clip_fraction=aux["clip_fraction"],
-                   ratio_mean=aux["ratio_mean"])
+    metrics = dict(
+        critic_loss=v_loss,
+        actor_loss=p_loss,
+        value_mean=jnp.mean(batch["values"]),
+        approx_kl=aux["approx_kl"],
+        clip_fraction=aux["clip_fraction"],
+        ratio_mean=aux["ratio_mean"],
+    )
     return (params, opt, stopped, count + live.astype(jnp.int32)), (metrics, live)
 
 
-def ppo_update(state, hp, gen_params, key, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net,
-               n_envs: int):
+def ppo_update(state, hp, gen_params, key, mdp: mdp_lib.DenoisingMDP, ppo: PPOSpec, value_net, n_envs: int):
     """An `Algorithm.update`: the round's epochs of minibatch updates (module docstring, 1-3)."""
     data = round_data(state, hp, gen_params, mdp, ppo, value_net, n_envs)
     total = ppo.rollout_steps * n_envs
     per_epoch = total // ppo.minibatch
 
     def epoch(carry, k):
-        order = jax.random.permutation(k, total)[:per_epoch * ppo.minibatch]
+        order = jax.random.permutation(k, total)[: per_epoch * ppo.minibatch]
         order = order.reshape(per_epoch, ppo.minibatch)
 
         def one(carry, idx):
@@ -269,21 +286,35 @@ def ppo_update(state, hp, gen_params, key, mdp: mdp_lib.DenoisingMDP, ppo: PPOSp
 
 
 def ppo_spec(cfg: TrainConfig) -> PPOSpec:
-    return PPOSpec(rollout_steps=cfg.dppo_rollout_steps, epochs=cfg.dppo_epochs, minibatch=cfg.batch_size,
-                   gae_lambda=cfg.dppo_gae_lambda, gamma_denoising=cfg.dppo_gamma_denoising,
-                   clip=cfg.dppo_clip, clip_base=cfg.dppo_clip_base, clip_rate=cfg.dppo_clip_rate,
-                   target_kl=cfg.dppo_target_kl, actor_delay_updates=cfg.actor_delay_updates,
-                   microbatch=cfg.dppo_microbatch)
+    return PPOSpec(
+        rollout_steps=cfg.dppo_rollout_steps,
+        epochs=cfg.dppo_epochs,
+        minibatch=cfg.batch_size,
+        gae_lambda=cfg.dppo_gae_lambda,
+        gamma_denoising=cfg.dppo_gamma_denoising,
+        clip=cfg.dppo_clip,
+        clip_base=cfg.dppo_clip_base,
+        clip_rate=cfg.dppo_clip_rate,
+        target_kl=cfg.dppo_target_kl,
+        actor_delay_updates=cfg.actor_delay_updates,
+        microbatch=cfg.dppo_microbatch,
+    )
 
 
 def denoising_mdp(cfg: TrainConfig, policy) -> mdp_lib.DenoisingMDP:
     """The chain of `policy`; a clear error for a policy that has no DDPM chain."""
     if policy.kind != "diffusion":
-        raise ValueError(f"--algo=dppo fine-tunes a diffusion policy through its stochastic DDPM denoising "
-                         f"steps (DPPO); this base policy is a {policy.kind} policy: use a diffusion one")
-    return mdp_lib.DenoisingMDP(net=policy.config.net, num_train_steps=policy.config.num_train_steps,
-                                ft_steps=cfg.dppo_ft_steps, min_std=cfg.dppo_min_std,
-                                noise_clip=cfg.dppo_noise_clip)
+        raise ValueError(
+            f"--algo=dppo fine-tunes a diffusion policy through its stochastic DDPM denoising "
+            f"steps (DPPO); this base policy is a {policy.kind} policy: use a diffusion one"
+        )
+    return mdp_lib.DenoisingMDP(
+        net=policy.config.net,
+        num_train_steps=policy.config.num_train_steps,
+        ft_steps=cfg.dppo_ft_steps,
+        min_std=cfg.dppo_min_std,
+        noise_clip=cfg.dppo_noise_clip,
+    )
 
 
 def value_net_for(cfg: TrainConfig) -> ValueMLP:
@@ -295,8 +326,7 @@ def chain_actions(state, gen_params, mdp, obs, key, floor=None, noiseless_last=F
     """(env actions (N, H, d_a) in [-1, 1], chain) sampled with the frozen phi and the agent's theta."""
     frozen = jax.lax.stop_gradient(gen_params)
     obs_n = normalizer.normalize_obs(frozen["normalizer"], obs.astype(jnp.float32))
-    x0, chain = mdp_lib.sample_chain(frozen["net"], state.params.actor, mdp, obs_n, key, floor,
-                                     noiseless_last)
+    x0, chain = mdp_lib.sample_chain(frozen["net"], state.params.actor, mdp, obs_n, key, floor, noiseless_last)
     return jnp.clip(normalizer.unnormalize_actions(frozen["normalizer"], x0), -1.0, 1.0), chain
 
 
@@ -304,10 +334,13 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
     """DPPO fine-tuning `policy` on `env` (settings: cfg.dppo_*, batch_size, actor/critic_lr)."""
     del env
     mdp, ppo = denoising_mdp(cfg, policy), ppo_spec(cfg)
-    n_envs, warmup = cfg.num_envs, cfg.initial_random_iterations
+    n_envs, initial_rollouts = cfg.num_envs, cfg.initial_rollout_iterations
     value_net = value_net_for(cfg)
-    row = {**empty_replay_row(policy.obs_dim, (policy.horizon, policy.action_dim)), "done": jnp.zeros(()),
-           "chain": jnp.zeros((mdp.ft_steps + 1, policy.horizon, policy.action_dim))}
+    row = {
+        **empty_replay_row(policy.obs_dim, (policy.horizon, policy.action_dim)),
+        "done": jnp.zeros(()),
+        "chain": jnp.zeros((mdp.ft_steps + 1, policy.horizon, policy.action_dim)),
+    }
 
     def init(key, hp, gen_params):
         del hp
@@ -317,8 +350,8 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         buffer = replay_lib.init_buffer(ppo.rollout_steps * n_envs, row)
         return AlgoInit(DppoParams(actor=actor, value=value), opt, buffer)
 
-    def act(state, hp, gen_params, obs, keys, warm):
-        del hp, warm
+    def act(state, hp, gen_params, obs, keys, in_initial_rollouts):
+        del hp, in_initial_rollouts
         actions, chain = chain_actions(state, gen_params, mdp, obs, keys[0])
         return actions, {"chain": chain}
 
@@ -339,11 +372,17 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         return jax.lax.cond(base, lambda: base_policy_chunks(policy, gen_params, obs, keys), agent_chains)
 
     def update_due(iteration):  # the round's last iteration, once past the initial iterations
-        return (iteration >= warmup) & ((iteration + 1) % ppo.rollout_steps == 0)
+        return (iteration >= initial_rollouts) & ((iteration + 1) % ppo.rollout_steps == 0)
 
     return Algorithm(
-        name="dppo", learns=True, makes_updates=True, metric_names=METRIC_NAMES, init=init, act=act,
-        store=store, update_due=update_due,
-        update=lambda state, hp, gen_params, key: ppo_update(state, hp, gen_params, key, mdp, ppo,
-                                                             value_net, n_envs),
-        eval_act=eval_act)
+        name="dppo",
+        learns=True,
+        makes_updates=True,
+        metric_names=METRIC_NAMES,
+        init=init,
+        act=act,
+        store=store,
+        update_due=update_due,
+        update=lambda state, hp, gen_params, key: ppo_update(state, hp, gen_params, key, mdp, ppo, value_net, n_envs),
+        eval_act=eval_act,
+    )

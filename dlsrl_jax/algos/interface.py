@@ -20,7 +20,8 @@ step counter after the chunk).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -48,9 +49,9 @@ class Algorithm:
     """An RL algorithm on the interval scaffold (all functions per agent, jit- and vmap-able).
 
     init(key, hp, gen_params) -> AlgoInit
-    act(state, hp, gen_params, obs, keys, warm) -> (actions (N, H, d_a) in [-1, 1], aux dict)
+    act(state, hp, gen_params, obs, keys, in_initial_rollouts) -> (actions (N, H, d_a) in [-1, 1], aux dict)
         keys: two independent keys (the policy's draw, the base policy's noise draw);
-        warm: unbatched bool, the run is in its initial random iterations.
+        in_initial_rollouts: unbatched bool, the run is in its initial rollouts (the base policy acts).
     store(state, hp, transition, aux) -> state      (buffer, algo_state)
     update_due(iteration) -> unbatched bool         (iteration: int32 before this one's collection)
     update(state, hp, gen_params, key) -> (state, metrics {name: scalar}, finite bool, gradient steps)
@@ -85,14 +86,20 @@ def replay_row(transition: dict) -> dict:
 
 def empty_replay_row(obs_dim: int, chunk_shape: tuple[int, int]) -> dict:
     """One replay row of zeros (unbatched), the shape of `replay_row`'s output."""
-    return dict(obs=jnp.zeros((obs_dim,)), actions=jnp.zeros(chunk_shape), reward=jnp.zeros(()),
-                next_obs=jnp.zeros((obs_dim,)), discount_steps=jnp.zeros(()), terminal=jnp.zeros(()))
+    return dict(
+        obs=jnp.zeros((obs_dim,)),
+        actions=jnp.zeros(chunk_shape),
+        reward=jnp.zeros(()),
+        next_obs=jnp.zeros((obs_dim,)),
+        discount_steps=jnp.zeros(()),
+        terminal=jnp.zeros(()),
+    )
 
 
 def base_policy_chunks(policy, gen_params, obs, keys):
     """The frozen base policy's evaluation chunks: z ~ N(0, I) from each episode's key, no injection.
 
-    The same draws as the DLSRL family's base evaluation (agent.prior_latents per episode),
+    The same draws as the DLSRL family's base evaluation (algos/dlsrl/latents.py prior_latents per episode),
     so the base row is the same for every algorithm.
     """
     z = jax.vmap(lambda k: jax.random.normal(k, (1, policy.horizon, policy.action_dim))[0])(keys)

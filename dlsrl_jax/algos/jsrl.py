@@ -47,8 +47,7 @@ class JsrlState:
 
 def sac_spec(cfg: TrainConfig, policy) -> AgentSpec:
     """The exploration agent: the DLSRL family's SAC on a stored chunk (dsrl_sac), here the action chunk."""
-    return dataclasses.replace(spec_from_config(cfg, policy), algo="dsrl_sac",
-                               latent_regulariser="entropy")
+    return dataclasses.replace(spec_from_config(cfg, policy), algo="dsrl_sac", latent_regulariser="entropy")
 
 
 def sac_hparams(hp: Hparams) -> Hparams:
@@ -76,21 +75,66 @@ def guide_chunk(policy, gen_params, obs: jax.Array, key) -> jax.Array:
     return policy.sample(jax.lax.stop_gradient(gen_params), obs, z)
 
 
-def agent_chunk(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key,
-                deterministic: bool = False) -> jax.Array:
+def agent_chunk(
+    spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key, deterministic: bool = False
+) -> jax.Array:
     """The exploration agent's chunk in [-1, 1]^(H x d_a) (its squashed means if deterministic)."""
     return actor_latents(spec, actor_params, sac_hparams(hp), obs, key, deterministic=deterministic).z
+
+
+def _curriculum_store(cur_spec, initial_rollouts: int):
+    """store(state, hp, transition, aux): the transition into replay, the finished episodes into
+    the curriculum, and each env's next episode's guide steps h from the current stage."""
+
+    def store(state, hp, transition, aux):
+        del hp, aux
+        cur = curriculum_lib.record_episodes(
+            cur_spec,
+            state.algo_state.curriculum,
+            transition["done"],
+            transition["success"],
+            transition["episode_steps"],
+            state.iteration + 1 >= initial_rollouts,
+        )
+        h = curriculum_lib.guide_steps(cur_spec, cur)
+        per_env = jnp.where(transition["done"] > 0, h, state.algo_state.episode_guide_steps)
+        return state.replace(
+            buffer=replay_lib.add_rows(state.buffer, replay_row(transition)),
+            algo_state=JsrlState(curriculum=cur, episode_guide_steps=per_env),
+        )
+
+    return store
+
+
+def _evaluation_act(spec, policy, deterministic: bool):
+    """eval_act: the base policy's chunks for the base row, else the agent alone (h = 0), each
+    episode drawing from its own key."""
+
+    def eval_act(state, hp, gen_params, obs, keys, base):
+        def agent_alone():
+            def one(o, k):
+                return agent_chunk(spec, state.params.actor, hp, o[None], k, deterministic)[0]
+
+            return jax.vmap(one)(obs, keys)
+
+        return jax.lax.cond(base, lambda: base_policy_chunks(policy, gen_params, obs, keys), agent_alone)
+
+    return eval_act
 
 
 def make(cfg: TrainConfig, env, policy) -> Algorithm:
     """JSRL with `policy` as its guide on `env` (settings: cfg.jsrl_*)."""
     spec = sac_spec(cfg, policy)
-    cur_spec = curriculum_lib.CurriculumSpec(stages=cfg.jsrl_stages, tolerance=cfg.jsrl_tolerance,
-                                             window=cfg.jsrl_window, start_steps=cfg.jsrl_start_steps,
-                                             max_episode_steps=env.max_episode_steps)
+    cur_spec = curriculum_lib.CurriculumSpec(
+        stages=cfg.jsrl_stages,
+        tolerance=cfg.jsrl_tolerance,
+        window=cfg.jsrl_window,
+        start_steps=cfg.jsrl_start_steps,
+        max_episode_steps=env.max_episode_steps,
+    )
     n_envs, horizon = cfg.num_envs, policy.horizon
     capacity = replay_lib.round_capacity(cfg.buffer_size, n_envs)
-    warmup = cfg.initial_random_iterations
+    initial_rollouts = cfg.initial_rollout_iterations
 
     def init(key, hp, gen_params):
         del gen_params
@@ -100,41 +144,36 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
         buffer = replay_lib.init_buffer(capacity, empty_replay_row(spec.obs_dim, spec.z_shape))
         return AlgoInit(params, opt, buffer, JsrlState(curriculum=cur, episode_guide_steps=h))
 
-    def act(state, hp, gen_params, obs, keys, warm):
-        del warm  # the initial iterations are curriculum stage -1: the guide acts alone
+    def act(state, hp, gen_params, obs, keys, in_initial_rollouts):
+        del in_initial_rollouts  # the initial iterations are curriculum stage -1: the guide acts alone
         k_agent, k_guide = keys
         from_guide = guide_mask(state.env_state.info["steps"], state.algo_state.episode_guide_steps, horizon)
-        actions = jnp.where(from_guide[..., None], guide_chunk(policy, gen_params, obs, k_guide),
-                            agent_chunk(spec, state.params.actor, hp, obs, k_agent))
+        actions = jnp.where(
+            from_guide[..., None],
+            guide_chunk(policy, gen_params, obs, k_guide),
+            agent_chunk(spec, state.params.actor, hp, obs, k_agent),
+        )
         return actions, {}
-
-    def store(state, hp, transition, aux):
-        del hp, aux
-        cur = curriculum_lib.record_episodes(cur_spec, state.algo_state.curriculum, transition["done"],
-                                             transition["success"], transition["episode_steps"],
-                                             state.iteration + 1 >= warmup)
-        h = curriculum_lib.guide_steps(cur_spec, cur)
-        per_env = jnp.where(transition["done"] > 0, h, state.algo_state.episode_guide_steps)
-        return state.replace(buffer=replay_lib.add_rows(state.buffer, replay_row(transition)),
-                             algo_state=JsrlState(curriculum=cur, episode_guide_steps=per_env))
-
-    def eval_act(state, hp, gen_params, obs, keys, base):
-        def agent_alone():  # h = 0; each episode draws from its own key
-            def one(o, k):
-                return agent_chunk(spec, state.params.actor, hp, o[None], k, cfg.eval_mode == "mean")[0]
-
-            return jax.vmap(one)(obs, keys)
-
-        return jax.lax.cond(base, lambda: base_policy_chunks(policy, gen_params, obs, keys), agent_alone)
 
     def report(state):
         cur = state.algo_state.curriculum
-        return {"guide_steps": curriculum_lib.guide_steps(cur_spec, cur).astype(jnp.float32),
-                "curriculum_stage": cur.stage.astype(jnp.float32)}
+        return {
+            "guide_steps": curriculum_lib.guide_steps(cur_spec, cur).astype(jnp.float32),
+            "curriculum_stage": cur.stage.astype(jnp.float32),
+        }
 
     return Algorithm(
-        name="jsrl", learns=True, makes_updates=cfg.utd > 0, metric_names=METRIC_NAMES,
-        init=init, act=act, store=store, update_due=lambda iteration: iteration >= warmup,
-        update=replay_updates(spec, policy, None, cfg.utd, cfg.actor_delay_updates,
-                              prepare_batch=sac_batch, prepare_hparams=sac_hparams),
-        eval_act=eval_act, report=report)
+        name="jsrl",
+        learns=True,
+        makes_updates=cfg.utd > 0,
+        metric_names=METRIC_NAMES,
+        init=init,
+        act=act,
+        store=_curriculum_store(cur_spec, initial_rollouts),
+        update_due=lambda iteration: iteration >= initial_rollouts,
+        update=replay_updates(
+            spec, policy, None, cfg.utd, cfg.actor_delay_updates, prepare_batch=sac_batch, prepare_hparams=sac_hparams
+        ),
+        eval_act=_evaluation_act(spec, policy, cfg.eval_mode == "mean"),
+        report=report,
+    )

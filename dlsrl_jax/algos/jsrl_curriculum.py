@@ -61,9 +61,17 @@ class Curriculum:
 
 def init_curriculum(spec: CurriculumSpec) -> Curriculum:
     i32, f32 = (lambda v: jnp.asarray(v, jnp.int32)), (lambda v: jnp.asarray(v, jnp.float32))
-    return Curriculum(stage=i32(-1), start_steps=i32(spec.max_episode_steps), reference=f32(0.0),
-                      window=jnp.zeros((spec.window,), jnp.float32), filled=i32(0), cursor=i32(0),
-                      guide_episodes=f32(0.0), guide_successes=f32(0.0), guide_length=f32(0.0))
+    return Curriculum(
+        stage=i32(-1),
+        start_steps=i32(spec.max_episode_steps),
+        reference=f32(0.0),
+        window=jnp.zeros((spec.window,), jnp.float32),
+        filled=i32(0),
+        cursor=i32(0),
+        guide_episodes=f32(0.0),
+        guide_successes=f32(0.0),
+        guide_length=f32(0.0),
+    )
 
 
 def guide_steps(spec: CurriculumSpec, cur: Curriculum) -> jax.Array:
@@ -92,17 +100,26 @@ def push_episodes(cur: Curriculum, finished: jax.Array, success: jax.Array) -> C
     keep = mask & (rank >= count - w)
     slots = jnp.where(keep, (cur.cursor + rank) % w, w)  # slot w is out of range: dropped
     window = cur.window.at[slots].set(success.astype(jnp.float32), mode="drop")
-    return cur.replace(window=window, filled=jnp.minimum(cur.filled + count, w),
-                       cursor=(cur.cursor + count) % w)
+    return cur.replace(window=window, filled=jnp.minimum(cur.filled + count, w), cursor=(cur.cursor + count) % w)
 
 
 def _begin_stage(cur: Curriculum, stage, reference) -> Curriculum:
-    return cur.replace(stage=jnp.asarray(stage, jnp.int32), reference=jnp.asarray(reference, jnp.float32),
-                       filled=jnp.zeros((), jnp.int32), cursor=jnp.zeros((), jnp.int32))
+    return cur.replace(
+        stage=jnp.asarray(stage, jnp.int32),
+        reference=jnp.asarray(reference, jnp.float32),
+        filled=jnp.zeros((), jnp.int32),
+        cursor=jnp.zeros((), jnp.int32),
+    )
 
 
-def record_episodes(spec: CurriculumSpec, cur: Curriculum, finished: jax.Array, success: jax.Array,
-                    lengths: jax.Array, guide_phase_ends: jax.Array) -> Curriculum:
+def record_episodes(
+    spec: CurriculumSpec,
+    cur: Curriculum,
+    finished: jax.Array,
+    success: jax.Array,
+    lengths: jax.Array,
+    guide_phase_ends: jax.Array,
+) -> Curriculum:
     """The curriculum after one iteration's finished training episodes.
 
     finished, success: (N,) 0/1; lengths: (N,) the episodes' step counts;
@@ -116,17 +133,20 @@ def record_episodes(spec: CurriculumSpec, cur: Curriculum, finished: jax.Array, 
     cur = cur.replace(
         guide_episodes=cur.guide_episodes + guiding * jnp.sum(done),
         guide_successes=cur.guide_successes + guiding * jnp.sum(done * success),
-        guide_length=cur.guide_length + guiding * jnp.sum(done * lengths))
+        guide_length=cur.guide_length + guiding * jnp.sum(done * lengths),
+    )
     pushed = push_episodes(cur, finished, success)
     cur = jax.tree.map(lambda a, b: jnp.where(guiding, a, b), cur, pushed)
     rate = recent_success(cur)
-    advance = (~guiding & (cur.stage < spec.stages) & (cur.filled >= spec.window)
-               & (rate >= spec.tolerance * cur.reference))
+    advance = (
+        ~guiding & (cur.stage < spec.stages) & (cur.filled >= spec.window) & (rate >= spec.tolerance * cur.reference)
+    )
     cur = jax.tree.map(lambda a, b: jnp.where(advance, a, b), _begin_stage(cur, cur.stage + 1, rate), cur)
     # Stage 0: h_0 and the reference from the guide-alone phase.
     any_guide = cur.guide_episodes > 0
-    measured = jnp.where(any_guide, jnp.round(cur.guide_length / jnp.maximum(cur.guide_episodes, 1.0)),
-                         spec.max_episode_steps).astype(jnp.int32)
+    measured = jnp.where(
+        any_guide, jnp.round(cur.guide_length / jnp.maximum(cur.guide_episodes, 1.0)), spec.max_episode_steps
+    ).astype(jnp.int32)
     start = measured if spec.start_steps == 0 else jnp.int32(spec.start_steps)
     first = _begin_stage(cur, 0, cur.guide_successes / jnp.maximum(cur.guide_episodes, 1.0))
     first = first.replace(start_steps=jnp.minimum(start, spec.max_episode_steps))

@@ -10,7 +10,7 @@ each on its own minibatch, instead of one inside each update.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -20,9 +20,15 @@ from dlsrl_jax.algos.dlsrl.spec import AgentSpec
 from dlsrl_jax.algos.dlsrl.update import distill_step, metrics_finite, update_step
 
 
-def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_updates: int,
-                   prepare_batch: Callable[[dict], dict] | None = None,
-                   prepare_hparams: Callable | None = None):
+def replay_updates(
+    spec: AgentSpec,
+    policy,
+    inject_mask,
+    utd: int,
+    actor_delay_updates: int,
+    prepare_batch: Callable[[dict], dict] | None = None,
+    prepare_hparams: Callable | None = None,
+):
     """An `Algorithm.update`: `utd` minibatch updates of one agent's params and optimiser states.
 
     actor_delay_updates: the first that many updates of the run train the critics only
@@ -43,13 +49,23 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
             if prepare_batch is not None:
                 batch = prepare_batch(batch)
             active = state.updates + i >= actor_delay_updates
-            params, opt, m = update_step(spec, policy, inject_mask, params, opt, hp_update, gen_params, batch,
-                                         k_update, actor_active=active, distill=not distill_after)
+            params, opt, m = update_step(
+                spec,
+                policy,
+                inject_mask,
+                params,
+                opt,
+                hp_update,
+                gen_params,
+                batch,
+                k_update,
+                actor_active=active,
+                distill=not distill_after,
+            )
             m["finite"] = metrics_finite(m).astype(jnp.float32)
             return (params, opt, key), m
 
-        (params, opt, key), ms = jax.lax.scan(one, (state.params, state.opt, key),
-                                              jnp.arange(utd, dtype=jnp.int32))
+        (params, opt, key), ms = jax.lax.scan(one, (state.params, state.opt, key), jnp.arange(utd, dtype=jnp.int32))
         finite = jnp.all(ms.pop("finite") > 0)
         if distill_after:
             params, opt, d_losses = distillation_steps(state.buffer, params, opt, hp_update, gen_params, key)
@@ -59,12 +75,12 @@ def replay_updates(spec: AgentSpec, policy, inject_mask, utd: int, actor_delay_u
 
     def distillation_steps(buffer, params, opt, hp, gen_params, key):
         """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch."""
+
         def one(carry, _):
             params, opt, key = carry
             key, k_batch, k_distill = jax.random.split(key, 3)
             obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
-            params, opt, d_loss = distill_step(spec, policy, inject_mask, params, opt, hp, gen_params, obs,
-                                               k_distill)
+            params, opt, d_loss = distill_step(spec, policy, inject_mask, params, opt, hp, gen_params, obs, k_distill)
             return (params, opt, key), d_loss
 
         (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)

@@ -2,7 +2,7 @@
 
 `python -m dlsrl_jax.experiments NAME --scale=cpu|gpu|smoke` (dlsrl_jax/experiments/cli.py).
   plan.py     an experiment as train.py runs (task x method x seed group), and their state on disk
-  runner.py   runs them through dlsrl_jax.sweep.run_training, skipping finished ones, resuming
+  runner.py   runs them through dlsrl_jax.driver.run_training, skipping finished ones, resuming
               stopped ones, with one progress bar and the time left
   collect.py  per arm (task, method, setting): success and length over (seed, evaluation, episode)
   summary.py  the reported numbers with 95 % bootstrap intervals (dlsrl_jax/stats.py)

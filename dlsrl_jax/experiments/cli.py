@@ -49,29 +49,65 @@ class Setup:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m dlsrl_jax.experiments", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m dlsrl_jax.experiments",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("name", help=f"the experiment, one of {sorted(exp_cfg.EXPERIMENTS)}")
-    p.add_argument("--scale", default="cpu", help=f"one of {sorted(exp_cfg.SCALES)}: gpu is the paper's "
-                   "budget, cpu a few hours of a 2-core CPU per experiment, smoke a few minutes' check "
-                   "(default: %(default)s)")
-    p.add_argument("--seeds", type=int, default=None, help="training seeds 0..N-1 per method, in [1, 100] "
-                   "(default: the scale's, gpu 5, cpu 3, smoke 1)")
-    p.add_argument("--env", action="append", default=None, metavar="TASK", help="task to run (repeatable, or "
-                   f"comma separated), of {sorted(tasks_lib.TASKS)} (default: the experiment's at that scale)")
-    p.add_argument("--methods", default=None, help="comma separated subset of the experiment's methods "
-                   "(default: all of them that train.py can run)")
+    p.add_argument(
+        "--scale",
+        default="cpu",
+        help=f"one of {sorted(exp_cfg.SCALES)}: gpu is the paper's "
+        "budget, cpu a few hours of a 2-core CPU per experiment, smoke a few minutes' check "
+        "(default: %(default)s)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="training seeds 0..N-1 per method, in [1, 100] (default: the scale's, gpu 5, cpu 3, smoke 1)",
+    )
+    p.add_argument(
+        "--env",
+        action="append",
+        default=None,
+        metavar="TASK",
+        help="task to run (repeatable, or "
+        f"comma separated), of {sorted(tasks_lib.TASKS)} (default: the experiment's at that scale)",
+    )
+    p.add_argument(
+        "--methods",
+        default=None,
+        help="comma separated subset of the experiment's methods (default: all of them that train.py can run)",
+    )
     p.add_argument("--out", default=None, help="experiment folder (default: results/<name>-<scale>)")
-    p.add_argument("--eval-seed", type=int, default=0, help="seed of the reporting and selection episodes, "
-                   "in [0, 2^31 - 1]; the same for every method and training seed (default: %(default)s)")
+    p.add_argument(
+        "--eval-seed",
+        type=int,
+        default=0,
+        help="seed of the reporting and selection episodes, "
+        "in [0, 2^31 - 1]; the same for every method and training seed (default: %(default)s)",
+    )
     per_scale = ", ".join(f"{s.name} {s.agents_per_program}" for s in exp_cfg.SCALES.values())
-    p.add_argument("--agents-per-program", type=int, default=None, help="agents (seeds x sweep values) "
-                   "trained in one vmapped program, in [1, 4096]; a seed group holds at least one seed "
-                   f"(default: the scale's, {per_scale})")
-    p.add_argument("--compile-cache", default="auto", metavar="DIR", help="folder of XLA's persistent "
-                   "compilation cache, so that programs of the same shapes compile once: 'auto' keeps one "
-                   "already set (JAX_COMPILATION_CACHE_DIR) or uses " + str(DEFAULT_COMPILE_CACHE) +
-                   "; 'none' sets no folder (one already configured stays) (default: %(default)s)")
+    p.add_argument(
+        "--agents-per-program",
+        type=int,
+        default=None,
+        help="agents (seeds x sweep values) "
+        "trained in one vmapped program, in [1, 4096]; a seed group holds at least one seed "
+        f"(default: the scale's, {per_scale})",
+    )
+    p.add_argument(
+        "--compile-cache",
+        default="auto",
+        metavar="DIR",
+        help="folder of XLA's persistent "
+        "compilation cache, so that programs of the same shapes compile once: 'auto' keeps one "
+        "already set (JAX_COMPILATION_CACHE_DIR) or uses "
+        + str(DEFAULT_COMPILE_CACHE)
+        + "; 'none' sets no folder (one already configured stays) (default: %(default)s)",
+    )
     p.add_argument("--plan", action="store_true", help="print the runs and their state; run nothing")
     p.add_argument("--report", action="store_true", help="redraw the tables and figure; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -97,11 +133,14 @@ def _methods(experiment: exp_cfg.Experiment, spec: str | None) -> tuple[list[str
     asked = [m.strip() for m in spec.split(",") if m.strip()]
     for m in asked:
         if m not in experiment.methods:
-            raise ValueError(f"--methods: {m!r} is not a method of {experiment.name}; allowed: "
-                             f"{list(experiment.methods)}")
+            raise ValueError(
+                f"--methods: {m!r} is not a method of {experiment.name}; allowed: {list(experiment.methods)}"
+            )
         if m in missing:
-            raise ValueError(f"--methods: {m!r} needs --algo={exp_cfg.METHODS[m].algo} in train.py, which "
-                             f"does not exist yet; available: {ok}")
+            raise ValueError(
+                f"--methods: {m!r} needs --algo={exp_cfg.METHODS[m].algo} in train.py, which "
+                f"does not exist yet; available: {ok}"
+            )
     return asked, []
 
 
@@ -111,8 +150,9 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
     scale = _choose(args.scale, exp_cfg.SCALES, "scale")
     if scale.name in experiment.refused_scales:
         allowed = [s for s in exp_cfg.SCALES if s not in experiment.refused_scales]
-        raise ValueError(f"{experiment.name} does not run at --scale={scale.name}; allowed: {allowed} "
-                         f"({experiment.title})")
+        raise ValueError(
+            f"{experiment.name} does not run at --scale={scale.name}; allowed: {allowed} ({experiment.title})"
+        )
     _in_range("--seeds", args.seeds, 1, 100)
     _in_range("--eval-seed", args.eval_seed, 0, 2**31 - 1)
     _in_range("--agents-per-program", args.agents_per_program, 1, 4096)
@@ -120,16 +160,30 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
     for e in envs:
         _choose(e, tasks_lib.TASKS, "task (--env)")
     methods, skipped = _methods(experiment, args.methods)
-    return Setup(experiment=experiment, scale=scale, envs=envs or experiment.default_envs(scale),
-                 methods=methods, skipped_methods=skipped, seeds=args.seeds or scale.seeds,
-                 eval_seed=args.eval_seed, agents_per_program=args.agents_per_program or scale.agents_per_program,
-                 out=pathlib.Path(args.out or f"results/{experiment.name}-{scale.name}"))
+    return Setup(
+        experiment=experiment,
+        scale=scale,
+        envs=envs or experiment.default_envs(scale),
+        methods=methods,
+        skipped_methods=skipped,
+        seeds=args.seeds or scale.seeds,
+        eval_seed=args.eval_seed,
+        agents_per_program=args.agents_per_program or scale.agents_per_program,
+        out=pathlib.Path(args.out or f"results/{experiment.name}-{scale.name}"),
+    )
 
 
 def make_plan(setup: Setup) -> list[plan_lib.PlannedRun]:
-    return plan_lib.make_plan(setup.experiment, setup.scale, setup.out, envs=setup.envs, methods=setup.methods,
-                              seeds=setup.seeds, eval_seed=setup.eval_seed,
-                              agents_per_program=setup.agents_per_program)
+    return plan_lib.make_plan(
+        setup.experiment,
+        setup.scale,
+        setup.out,
+        envs=setup.envs,
+        methods=setup.methods,
+        seeds=setup.seeds,
+        eval_seed=setup.eval_seed,
+        agents_per_program=setup.agents_per_program,
+    )
 
 
 def write_manifest(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str]) -> None:
@@ -153,18 +207,31 @@ def _planned_already(path: pathlib.Path, setup: Setup, plan: list[plan_lib.Plann
 
 
 def _write_plan(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str], path: pathlib.Path) -> None:
-    io_lib.write_json(path, {
-        "experiment": setup.experiment.name, "scale": setup.scale.name, "envs": list(setup.envs),
-        "methods": setup.methods, "methods_not_available": setup.skipped_methods, "seeds": setup.seeds,
-        "eval_seed": setup.eval_seed, "agents_per_program": setup.agents_per_program, "argv": argv,
-        "runs": [{"label": r.label, "dir": str(r.directory), "agents": r.num_agents, "env_steps": r.work}
-                 for r in plan]})
+    io_lib.write_json(
+        path,
+        {
+            "experiment": setup.experiment.name,
+            "scale": setup.scale.name,
+            "envs": list(setup.envs),
+            "methods": setup.methods,
+            "methods_not_available": setup.skipped_methods,
+            "seeds": setup.seeds,
+            "eval_seed": setup.eval_seed,
+            "agents_per_program": setup.agents_per_program,
+            "argv": argv,
+            "runs": [
+                {"label": r.label, "dir": str(r.directory), "agents": r.num_agents, "env_steps": r.work} for r in plan
+            ],
+        },
+    )
 
 
 def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
     """The plan in a few lines: runs, their state, and the time expected at the scale's reference rates."""
-    lines = [f"{setup.experiment.name} at {setup.scale.name} scale -> {setup.out}: {len(plan)} runs, "
-             f"{setup.seeds} seeds, tasks {', '.join(setup.envs)}, eval seed {setup.eval_seed}"]
+    lines = [
+        f"{setup.experiment.name} at {setup.scale.name} scale -> {setup.out}: {len(plan)} runs, "
+        f"{setup.seeds} seeds, tasks {', '.join(setup.envs)}, eval seed {setup.eval_seed}"
+    ]
     if setup.skipped_methods:
         lines.append(f"  not run (no --algo in train.py yet): {', '.join(setup.skipped_methods)}")
     for r in plan:
@@ -176,9 +243,11 @@ def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
     if expected is not None:
         rates = ", ".join(f"{k} {v:g}" for k, v in setup.scale.reference_steps_per_second)
         evals = ", ".join(f"{k} {v:g}" for k, v in setup.scale.reference_eval_seconds)
-        lines.append(f"  expected: about {runner.format_hours(expected)} left at the {setup.scale.name} scale's "
-                     f"reference rates (env steps/s of a program, all its agents together: {rates}; "
-                     f"s per agent of a base run's evaluation: {evals}); the bar shows the measured rate")
+        lines.append(
+            f"  expected: about {runner.format_hours(expected)} left at the {setup.scale.name} scale's "
+            f"reference rates (env steps/s of a program, all its agents together: {rates}; "
+            f"s per agent of a base run's evaluation: {evals}); the bar shows the measured rate"
+        )
     return "\n".join(lines)
 
 

@@ -11,8 +11,8 @@ import dataclasses
 
 import numpy as np
 
+from dlsrl_jax import driver
 from dlsrl_jax import io as io_lib
-from dlsrl_jax import sweep
 from dlsrl_jax.experiments import plan as plan_lib
 from dlsrl_jax.experiments.plan import PlannedRun
 
@@ -45,13 +45,18 @@ def _agent_arrays(rows: list[dict]) -> tuple[np.ndarray, ...]:
     """(steps (P,), success (P, E), length (P, E), selection success (P, E_sel) or None) of one agent."""
     missing = [r["env_steps"] for r in rows if "reporting_success" not in r]
     if missing:
-        raise ValueError(f"metrics rows at env steps {missing} have no per-episode results "
-                         "(written before the evaluation protocol); rerun them")
-    return (np.asarray([r["env_steps"] for r in rows], np.float64),
-            np.asarray([r["reporting_success"] for r in rows], np.float64),
-            np.asarray([r["reporting_length"] for r in rows], np.float64),
-            np.asarray([r["selection_success"] for r in rows], np.float64)
-            if all("selection_success" in r for r in rows) else None)
+        raise ValueError(
+            f"metrics rows at env steps {missing} have no per-episode results "
+            "(written before the evaluation protocol); rerun them"
+        )
+    return (
+        np.asarray([r["env_steps"] for r in rows], np.float64),
+        np.asarray([r["reporting_success"] for r in rows], np.float64),
+        np.asarray([r["reporting_length"] for r in rows], np.float64),
+        np.asarray([r["selection_success"] for r in rows], np.float64)
+        if all("selection_success" in r for r in rows)
+        else None,
+    )
 
 
 def _stack(env: str, label: str, algo: str, agents: list[tuple[int, list[dict]]], complete: bool) -> Arm:
@@ -60,12 +65,21 @@ def _stack(env: str, label: str, algo: str, agents: list[tuple[int, list[dict]]]
     steps = arrays[0][1][:n]
     for seed, s, *_ in arrays:
         if not np.array_equal(s[:n], steps):
-            raise ValueError(f"{env} {label}: seed {seed} was evaluated at other env steps "
-                             f"({s[:n].tolist()} vs {steps.tolist()})")
+            raise ValueError(
+                f"{env} {label}: seed {seed} was evaluated at other env steps ({s[:n].tolist()} vs {steps.tolist()})"
+            )
     selection = None if any(a[4] is None for a in arrays) else np.stack([a[4][:n] for a in arrays])
-    return Arm(env=env, label=label, algo=algo, steps=steps,
-               success=np.stack([a[2][:n] for a in arrays]), length=np.stack([a[3][:n] for a in arrays]),
-               seeds=tuple(a[0] for a in arrays), complete=complete, selection=selection)
+    return Arm(
+        env=env,
+        label=label,
+        algo=algo,
+        steps=steps,
+        success=np.stack([a[2][:n] for a in arrays]),
+        length=np.stack([a[3][:n] for a in arrays]),
+        seeds=tuple(a[0] for a in arrays),
+        complete=complete,
+        selection=selection,
+    )
 
 
 def collect_arms(plan: list[PlannedRun]) -> list[Arm]:
@@ -73,16 +87,17 @@ def collect_arms(plan: list[PlannedRun]) -> list[Arm]:
     found: dict[tuple[str, str], dict] = {}
     for run in plan:
         done = (run.directory / plan_lib.DONE_FILE).exists()
-        for agent in sweep.enumerate_agents(run.config, run.directory):
+        for agent in driver.enumerate_agents(run.config, run.directory):
             rows = io_lib.read_metrics(agent.directory / "metrics.jsonl")
-            setting = "" if not agent.setting else " " + sweep.setting_label(agent)
+            setting = "" if not agent.setting else " " + driver.setting_label(agent)
             key = (run.env, run.method + setting)
             entry = found.setdefault(key, {"algo": run.config.algo, "agents": [], "complete": True})
             entry["complete"] &= done
             if rows:
                 entry["agents"].append((agent.seed, rows))
-    return [_stack(env, label, e["algo"], e["agents"], e["complete"])
-            for (env, label), e in found.items() if e["agents"]]
+    return [
+        _stack(env, label, e["algo"], e["agents"], e["complete"]) for (env, label), e in found.items() if e["agents"]
+    ]
 
 
 def base_success(arms: list[Arm], env: str) -> float | None:

@@ -19,8 +19,8 @@ import shutil
 from configs import experiments as exp_cfg
 from configs import train as config_lib
 from configs.train import TrainConfig
+from dlsrl_jax import driver
 from dlsrl_jax import io as io_lib
-from dlsrl_jax import sweep
 
 DONE_FILE = "run_done.json"
 
@@ -49,15 +49,16 @@ class PlannedRun:
 
     @property
     def num_agents(self) -> int:
-        return len(sweep.enumerate_agents(self.config, self.directory))
+        return len(driver.enumerate_agents(self.config, self.directory))
 
     @property
     def work(self) -> int:
         """Env steps of all its agents together (0 for the base policy's evaluation)."""
         if self.config.algo == "base":
             return 0
-        per_interval = self.config.iterations_per_interval(exp_cfg.PLAN_HORIZON) * \
-            self.config.chunk_env_steps(exp_cfg.PLAN_HORIZON)
+        per_interval = self.config.iterations_per_interval(exp_cfg.PLAN_HORIZON) * self.config.chunk_env_steps(
+            exp_cfg.PLAN_HORIZON
+        )
         return self.num_agents * self.config.num_intervals(exp_cfg.PLAN_HORIZON) * per_interval
 
 
@@ -67,8 +68,9 @@ def available_methods(experiment: exp_cfg.Experiment) -> tuple[list[str], list[s
     return ok, [m for m in experiment.methods if m not in ok]
 
 
-def seed_groups(seeds: int, settings: int, agents_per_program: int,
-                skip: frozenset[int] = frozenset()) -> list[tuple[int, ...]]:
+def seed_groups(
+    seeds: int, settings: int, agents_per_program: int, skip: frozenset[int] = frozenset()
+) -> list[tuple[int, ...]]:
     """Seeds 0..seeds-1 less `skip`; consecutive ones in groups of max(1, agents_per_program // settings)."""
     size = max(1, agents_per_program // max(1, settings))
     groups: list[tuple[int, ...]] = []
@@ -98,31 +100,59 @@ def groups_on_disk(method_dir: pathlib.Path, seeds: int) -> list[tuple[int, ...]
         if b[0] <= a[-1]:
             raise ExperimentMismatchError(
                 f"{method_dir} holds overlapping seed groups seeds={a[0]}-{a[-1]} and seeds={b[0]}-{b[-1]}; "
-                "delete one of them")
+                "delete one of them"
+            )
     return found
 
 
-def method_groups(method_dir: pathlib.Path, seeds: int, settings: int,
-                  agents_per_program: int) -> list[tuple[int, ...]]:
+def method_groups(
+    method_dir: pathlib.Path, seeds: int, settings: int, agents_per_program: int
+) -> list[tuple[int, ...]]:
     """The groups on disk, then the seeds they leave out grouped by `agents_per_program`."""
     on_disk = groups_on_disk(method_dir, seeds)
     covered = frozenset(s for g in on_disk for s in g)
     return sorted(on_disk + seed_groups(seeds, settings, agents_per_program, skip=covered))
 
 
-def run_config(env: str, method: exp_cfg.Method, experiment: exp_cfg.Experiment, scale: exp_cfg.Scale,
-               seeds: tuple[int, ...], eval_seed: int, directory: pathlib.Path) -> TrainConfig:
+def run_config(
+    env: str,
+    method: exp_cfg.Method,
+    experiment: exp_cfg.Experiment,
+    scale: exp_cfg.Scale,
+    seeds: tuple[int, ...],
+    eval_seed: int,
+    directory: pathlib.Path,
+) -> TrainConfig:
     """The validated TrainConfig of one run (what train.py would resolve from its flags)."""
     overrides = {**experiment.overrides_at(scale), **dict(method.settings)}
     return config_lib.resolve(
-        env, scale.preset, preset_values=dict(scale.preset_values), **overrides, algo=method.algo, generator=experiment.generator, seed=seeds[0],
-        seeds=len(seeds), sweep=method.sweep, eval_seed=eval_seed, out=str(directory),
-        checkpoints=True, resume=False)
+        env,
+        scale.preset,
+        preset_values=dict(scale.preset_values),
+        **overrides,
+        algo=method.algo,
+        generator=experiment.generator,
+        seed=seeds[0],
+        seeds=len(seeds),
+        sweep=method.sweep,
+        eval_seed=eval_seed,
+        out=str(directory),
+        checkpoints=True,
+        resume=False,
+    )
 
 
-def make_plan(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, out: pathlib.Path, *,
-              envs: tuple[str, ...], methods: list[str], seeds: int, eval_seed: int,
-              agents_per_program: int | None = None) -> list[PlannedRun]:
+def make_plan(
+    experiment: exp_cfg.Experiment,
+    scale: exp_cfg.Scale,
+    out: pathlib.Path,
+    *,
+    envs: tuple[str, ...],
+    methods: list[str],
+    seeds: int,
+    eval_seed: int,
+    agents_per_program: int | None = None,
+) -> list[PlannedRun]:
     """Every run of the experiment, in the order they are run (task by task, then methods)."""
     per_program = agents_per_program or scale.agents_per_program
     plan = []
@@ -134,8 +164,11 @@ def make_plan(experiment: exp_cfg.Experiment, scale: exp_cfg.Scale, out: pathlib
                 settings *= len(values)
             # the base policy: one evaluation-only program over every seed (each seed's own
             # episodes, so that every trained seed has its paired base score)
-            groups = [tuple(range(seeds))] if method.algo == "base" else \
-                method_groups(out / env / name, seeds, settings, per_program)
+            groups = (
+                [tuple(range(seeds))]
+                if method.algo == "base"
+                else method_groups(out / env / name, seeds, settings, per_program)
+            )
             for group in groups:
                 sub = "base" if method.algo == "base" else f"{name}/seeds={group[0]}-{group[-1]}"
                 directory = out / env / sub
@@ -152,10 +185,11 @@ def run_status(run: PlannedRun) -> str:
     """
     if (run.directory / DONE_FILE).exists():
         saved = io_lib.read_json(run.directory / "config.json").get("identity")
-        if not sweep.identity_matches(saved, run.config):
+        if not driver.identity_matches(saved, run.config):
             raise ExperimentMismatchError(
                 f"{run.directory} holds a finished run made with other settings than this command's "
-                f"({run.label}); use another --out, or delete that folder to redo it")
+                f"({run.label}); use another --out, or delete that folder to redo it"
+            )
         return "done"
     if io_lib.checkpoint_exists(run.directory / "checkpoints" / "latest"):
         return "resume"
@@ -182,5 +216,4 @@ def work_done(run: PlannedRun) -> int:
 
 
 def mark_done(run: PlannedRun, wall_time: float) -> None:
-    io_lib.write_json(run.directory / DONE_FILE, {"run": run.label, "wall_time": wall_time,
-                                                  "agents": run.num_agents})
+    io_lib.write_json(run.directory / DONE_FILE, {"run": run.label, "wall_time": wall_time, "agents": run.num_agents})

@@ -1,6 +1,6 @@
 """Running an experiment's plan: skip finished runs, resume stopped ones, show progress and time left.
 
-Every run goes through train.py's own driver (`dlsrl_jax.sweep.run_training`),
+Every run goes through train.py's own driver (`dlsrl_jax.driver.run_training`),
 in this process, with train.py's resume machinery: a run stopped at any point
 continues from its last `checkpoints/latest` when the experiment command is
 given again. One progress bar counts the env steps of every agent of every run
@@ -12,13 +12,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 from tqdm.auto import tqdm
 
 from configs import experiments as exp_cfg
 from configs.train import TrainConfig
-from dlsrl_jax import sweep
+from dlsrl_jax import driver
 from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
 from dlsrl_jax.experiments.plan import PlannedRun
@@ -40,13 +41,16 @@ def default_loaders() -> Loaders:
     """
     import envs
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def policy(env: str, generator: str, path: str | None, sample_steps: int):
-        return sweep.load_base_policy(TrainConfig(env=env, generator=generator, policy_path=path,
-                                                  sample_steps=sample_steps))
+        return driver.load_base_policy(
+            TrainConfig(env=env, generator=generator, policy_path=path, sample_steps=sample_steps)
+        )
 
-    return Loaders(env=functools.lru_cache(maxsize=None)(envs.make),
-                   policy=lambda cfg: policy(cfg.env, cfg.generator, cfg.policy_path, cfg.sample_steps))
+    return Loaders(
+        env=functools.lru_cache(maxsize=None)(envs.make),
+        policy=lambda cfg: policy(cfg.env, cfg.generator, cfg.policy_path, cfg.sample_steps),
+    )
 
 
 def expected_seconds(plan: list[PlannedRun], scale: exp_cfg.Scale) -> float | None:
@@ -79,8 +83,15 @@ class Progress:
         self.total = sum(r.work for r in plan)
         self.initial = self.done = sum(plan_lib.work_done(r) for r in plan)
         self.started = time.time()
-        self.bar = tqdm(total=self.total, initial=self.done, unit="step", unit_scale=True,
-                        disable=not enabled, dynamic_ncols=True, desc="experiment")
+        self.bar = tqdm(
+            total=self.total,
+            initial=self.done,
+            unit="step",
+            unit_scale=True,
+            disable=not enabled,
+            dynamic_ncols=True,
+            desc="experiment",
+        )
         self._run_steps = 0
         self._run_agents = 1
 
@@ -94,7 +105,7 @@ class Progress:
         self.bar.set_postfix_str(run.label)
 
     def callback(self, env_steps_per_agent: int) -> None:
-        """sweep.run_training's on_interval (at the start, inside and after every interval): the
+        """driver.run_training's on_interval (at the start, inside and after every interval): the
         run's agents are at `env_steps_per_agent`."""
         steps = env_steps_per_agent * self._run_agents
         self._advance(max(0, steps - self._run_steps))
@@ -135,16 +146,18 @@ def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress) -> st
         plan_lib.clear_unfinished(run)
     cfg = dataclasses.replace(run.config, resume=status == "resume")
     progress.start(run)
-    result = sweep.run_training(cfg, loaders.env(run.env), loaders.policy(cfg), run.directory,
-                                progress=False, on_interval=progress.callback)
+    result = driver.run_training(
+        cfg, loaders.env(run.env), loaders.policy(cfg), run.directory, progress=False, on_interval=progress.callback
+    )
     progress.finish(run)
     wall = max(rows[-1]["wall_time"] for rows in result.rows.values())
     plan_lib.mark_done(run, wall)
     return "resumed" if status == "resume" else "ran"
 
 
-def run_plan(plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True,
-             log: Callable[[str], None] = print) -> dict[str, str]:
+def run_plan(
+    plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True, log: Callable[[str], None] = print
+) -> dict[str, str]:
     """Every run of the plan in order; returns run label -> 'skipped' / 'resumed' / 'ran' / 'busy'."""
     bar = Progress(plan, progress)
     outcome: dict[str, str] = {}
@@ -152,15 +165,21 @@ def run_plan(plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True,
         for i, run in enumerate(plan):
             t0 = time.time()
             if plan_lib.run_status(run) != "done":
-                log(f"[{i + 1}/{len(plan)}] {run.label}: starting; its first evaluation and interval compile "
-                    "their programs first (minutes on a CPU, unless the compile cache has them)")
+                log(
+                    f"[{i + 1}/{len(plan)}] {run.label}: starting; its first evaluation and interval compile "
+                    "their programs first (minutes on a CPU, unless the compile cache has them)"
+                )
             outcome[run.label] = execute_run(run, loaders, bar)
             if outcome[run.label] == "busy":
-                log(f"[{i + 1}/{len(plan)}] {run.label}: another process is running it "
-                    f"(pid {(lock_lib.holder(run.directory) or {}).get('pid', '?')}); going on to the next run")
+                log(
+                    f"[{i + 1}/{len(plan)}] {run.label}: another process is running it "
+                    f"(pid {(lock_lib.holder(run.directory) or {}).get('pid', '?')}); going on to the next run"
+                )
             elif outcome[run.label] != "skipped":
-                log(f"[{i + 1}/{len(plan)}] {run.label}: {outcome[run.label]} in {time.time() - t0:.0f} s; "
-                    f"{bar.remaining()}")
+                log(
+                    f"[{i + 1}/{len(plan)}] {run.label}: {outcome[run.label]} in {time.time() - t0:.0f} s; "
+                    f"{bar.remaining()}"
+                )
     except KeyboardInterrupt:
         log("stopped: give the same command again to continue from the last checkpoints")
         raise

@@ -15,7 +15,7 @@ The result is plain JSON (summary.json); tables and figures are drawn from it.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -60,17 +60,28 @@ def arm_summary(arm: Arm, budgets: list[float]) -> dict:
     curve = [est(stats.mean_of, arm.success[:, p], n_boot=BAND_BOOTSTRAP) for p in range(arm.steps.size)]
     at = {str(int(b)): est(_success_at(arm, b), arm.success) if reached(arm, b) else None for b in budgets}
     last = budgets[-1]
-    out = dict(env=arm.env, label=arm.label, algo=arm.algo, seeds=list(arm.seeds), complete=arm.complete,
-               episodes=int(arm.success.shape[-1]), steps=arm.steps.tolist(), curve=curve, at_budget=at,
-               auc=est(_auc(arm, last), arm.success) if reached(arm, last) else None,
-               auc_budget=last, final_steps=float(arm.steps[-1]))
+    out = dict(
+        env=arm.env,
+        label=arm.label,
+        algo=arm.algo,
+        seeds=list(arm.seeds),
+        complete=arm.complete,
+        episodes=int(arm.success.shape[-1]),
+        steps=arm.steps.tolist(),
+        curve=curve,
+        at_budget=at,
+        auc=est(_auc(arm, last), arm.success) if reached(arm, last) else None,
+        auc_budget=last,
+        final_steps=float(arm.steps[-1]),
+    )
     has_selection = arm.selection is not None and reached(arm, last)
     out["selection_at_last_budget"] = est(_success_at(arm, last), arm.selection) if has_selection else None
     out["fluctuation"] = None if arm.is_base or arm.steps.size < 2 else est(stats.fluctuation, arm.success)
     # judged over the whole budget: how far the curve falls after its peak (reporting; selection)
     out["fall_after_peak"] = None if arm.is_base else est(stats.fall_after_peak, arm.success)
-    out["selection_fall_after_peak"] = est(stats.fall_after_peak, arm.selection) if has_selection and \
-        not arm.is_base else None
+    out["selection_fall_after_peak"] = (
+        est(stats.fall_after_peak, arm.selection) if has_selection and not arm.is_base else None
+    )
     out.update({name: est(fn, arm.success, arm.length) for name, fn in FINAL_STATISTICS.items()})
     return out
 
@@ -95,21 +106,29 @@ def compare_arms(arm: Arm, ref: Arm, budgets: list[float]) -> dict:
     out["success_at_last_budget"] = contrast(_success_at(arm, last), _success_at(ref, last)) if both else None
     out["auc"] = contrast(_auc(arm, last), _auc(ref, last)) if both else None
     with_selection = both and arm.selection is not None and ref.selection is not None
-    out["selection_at_last_budget"] = list(stats.compare(
-        lambda a, b: _success_at(arm, last)(*a) - _success_at(ref, last)(*b), (arm.selection,),
-        (ref.selection,))) if with_selection else None
+    out["selection_at_last_budget"] = (
+        list(
+            stats.compare(
+                lambda a, b: _success_at(arm, last)(*a) - _success_at(ref, last)(*b), (arm.selection,), (ref.selection,)
+            )
+        )
+        if with_selection
+        else None
+    )
     # At the last evaluation, which for a run still going is an earlier budget than its reference's:
     # compared only once both arms have reached the last budget.
-    finals = {"final_success": ("success", "difference"), "length_reduction": ("length", "reduction"),
-              "length_successful_reduction": ("length_successful", "reduction")}
+    finals = {
+        "final_success": ("success", "difference"),
+        "length_reduction": ("length", "reduction"),
+        "length_successful_reduction": ("length_successful", "reduction"),
+    }
     for key, (name, kind) in finals.items():
         fn = FINAL_STATISTICS[name]
         out[key] = contrast(fn, fn, kind, with_length=True) if both else None
     return out
 
 
-def summarise(arms: list[Arm], budgets: dict[str, list[float]],
-              comparisons: tuple[tuple[str, str], ...]) -> dict:
+def summarise(arms: list[Arm], budgets: dict[str, list[float]], comparisons: tuple[tuple[str, str], ...]) -> dict:
     """{"arms": [...], "comparisons": [...]} for every task with results."""
     by_key = {(a.env, a.label): a for a in arms}
     out = {"arms": [arm_summary(a, budgets[a.env]) for a in arms], "comparisons": []}

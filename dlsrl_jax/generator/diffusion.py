@@ -38,15 +38,18 @@ def cosine_alphas_cumprod(num_train_steps: int, s: float = 0.008) -> np.ndarray:
 def ddim_timesteps(num_train_steps: int, num_sample_steps: int) -> np.ndarray:
     """K train-step indices from T-1 down to 0, evenly spaced (int, static)."""
     if not 1 <= num_sample_steps <= num_train_steps:
-        raise ValueError(
-            f"num_sample_steps={num_sample_steps} must be in [1, num_train_steps="
-            f"{num_train_steps}]."
-        )
+        raise ValueError(f"num_sample_steps={num_sample_steps} must be in [1, num_train_steps={num_train_steps}].")
     return np.round(np.linspace(num_train_steps - 1, 0, num_sample_steps)).astype(np.int32)
 
 
-def diffusion_loss(net_params: Params, cfg: TransformerConfig, num_train_steps: int,
-                   obs: jax.Array, actions: jax.Array, key: chex.PRNGKey) -> jax.Array:
+def diffusion_loss(
+    net_params: Params,
+    cfg: TransformerConfig,
+    num_train_steps: int,
+    obs: jax.Array,
+    actions: jax.Array,
+    key: chex.PRNGKey,
+) -> jax.Array:
     """DDPM epsilon-prediction loss, mean squared error over the batch.
 
     obs: normalised (B, obs_dim); actions: normalised chunks (B, H, d_a).
@@ -62,10 +65,18 @@ def diffusion_loss(net_params: Params, cfg: TransformerConfig, num_train_steps: 
     return jnp.mean(jnp.square(eps_pred - eps))
 
 
-def ddim_sample(net_params: Params, cfg: TransformerConfig, num_train_steps: int,
-                num_sample_steps: int, obs: jax.Array, z: jax.Array,
-                delta: jax.Array | None = None, inject_mask: jax.Array | None = None,
-                *, inject: bool = True) -> jax.Array:
+def ddim_sample(
+    net_params: Params,
+    cfg: TransformerConfig,
+    num_train_steps: int,
+    num_sample_steps: int,
+    obs: jax.Array,
+    z: jax.Array,
+    delta: jax.Array | None = None,
+    inject_mask: jax.Array | None = None,
+    *,
+    inject: bool = True,
+) -> jax.Array:
     """x_0 from x_T = z by K DDIM steps (eta = 0); returns (B, H, d_a) in [-1, 1].
 
     The same delta (and mask) is injected at every denoising step k (Eq. 8).
@@ -76,14 +87,16 @@ def ddim_sample(net_params: Params, cfg: TransformerConfig, num_train_steps: int
     abar_t = alphas_cumprod[timesteps]
     # alpha_bar of the step we move to; 1.0 after the last step (x_0 itself).
     abar_prev = np.concatenate([alphas_cumprod[timesteps[1:]], [1.0]])
-    schedule = (jnp.asarray(timesteps, jnp.float32), jnp.asarray(abar_t, jnp.float32),
-                jnp.asarray(abar_prev, jnp.float32))
+    schedule = (
+        jnp.asarray(timesteps, jnp.float32),
+        jnp.asarray(abar_t, jnp.float32),
+        jnp.asarray(abar_prev, jnp.float32),
+    )
     batch = obs.shape[0]
 
     def ddim_step(x_t, step):
         t, a_t, a_prev = step
-        eps = transformer_apply(net_params, cfg, obs, x_t, jnp.full((batch,), t), delta,
-                                inject_mask, inject=inject)
+        eps = transformer_apply(net_params, cfg, obs, x_t, jnp.full((batch,), t), delta, inject_mask, inject=inject)
         x0 = (x_t - jnp.sqrt(1.0 - a_t) * eps) / jnp.sqrt(a_t)
         x0 = jnp.clip(x0, -1.0, 1.0)
         x_prev = jnp.sqrt(a_prev) * x0 + jnp.sqrt(1.0 - a_prev) * eps

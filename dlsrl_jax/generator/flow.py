@@ -24,8 +24,9 @@ from dlsrl_jax.generator.transformer import Params, TransformerConfig, transform
 FLOW_TIME_SCALE = 100.0
 
 
-def flow_loss(net_params: Params, cfg: TransformerConfig, obs: jax.Array, actions: jax.Array,
-              key: chex.PRNGKey) -> jax.Array:
+def flow_loss(
+    net_params: Params, cfg: TransformerConfig, obs: jax.Array, actions: jax.Array, key: chex.PRNGKey
+) -> jax.Array:
     """Conditional flow-matching loss: || v_phi(x_t, t) - (a - z) ||^2, batch mean."""
     batch = obs.shape[0]
     k_t, k_z = jax.random.split(key)
@@ -36,9 +37,17 @@ def flow_loss(net_params: Params, cfg: TransformerConfig, obs: jax.Array, action
     return jnp.mean(jnp.square(v_pred - (actions - z)))
 
 
-def euler_integrate(net_params: Params, cfg: TransformerConfig, num_sample_steps: int,
-                    obs: jax.Array, z: jax.Array, delta: jax.Array | None = None,
-                    inject_mask: jax.Array | None = None, *, inject: bool = True) -> jax.Array:
+def euler_integrate(
+    net_params: Params,
+    cfg: TransformerConfig,
+    num_sample_steps: int,
+    obs: jax.Array,
+    z: jax.Array,
+    delta: jax.Array | None = None,
+    inject_mask: jax.Array | None = None,
+    *,
+    inject: bool = True,
+) -> jax.Array:
     """x at t = 1 from x_0 = z by K Euler steps, unclipped (B, H, d_a).
 
     The same delta (and mask) is injected at every integration step k (Eq. 8).
@@ -50,18 +59,26 @@ def euler_integrate(net_params: Params, cfg: TransformerConfig, num_sample_steps
     times = jnp.arange(num_sample_steps, dtype=jnp.float32) * dt
 
     def euler_step(x, t):
-        v = transformer_apply(net_params, cfg, obs, x, jnp.full((batch,), t * FLOW_TIME_SCALE),
-                              delta, inject_mask, inject=inject)
+        v = transformer_apply(
+            net_params, cfg, obs, x, jnp.full((batch,), t * FLOW_TIME_SCALE), delta, inject_mask, inject=inject
+        )
         return x + dt * v, None
 
     x1, _ = jax.lax.scan(euler_step, z.astype(jnp.float32), times)
     return x1
 
 
-def flow_sample(net_params: Params, cfg: TransformerConfig, num_sample_steps: int,
-                obs: jax.Array, z: jax.Array, delta: jax.Array | None = None,
-                inject_mask: jax.Array | None = None, *, inject: bool = True) -> jax.Array:
+def flow_sample(
+    net_params: Params,
+    cfg: TransformerConfig,
+    num_sample_steps: int,
+    obs: jax.Array,
+    z: jax.Array,
+    delta: jax.Array | None = None,
+    inject_mask: jax.Array | None = None,
+    *,
+    inject: bool = True,
+) -> jax.Array:
     """Euler-integrated action chunk clipped to [-1, 1] (normalised space)."""
-    x1 = euler_integrate(net_params, cfg, num_sample_steps, obs, z, delta, inject_mask,
-                         inject=inject)
+    x1 = euler_integrate(net_params, cfg, num_sample_steps, obs, z, delta, inject_mask, inject=inject)
     return jnp.clip(x1, -1.0, 1.0)

@@ -17,8 +17,13 @@ import jax
 import jax.numpy as jnp
 
 from dlsrl_jax.generator import diffusion, flow, normalizer
-from dlsrl_jax.generator.transformer import (NUM_CONTEXT_TOKENS, Params, TransformerConfig, init_transformer,
-                                             transformer_hidden_states)
+from dlsrl_jax.generator.transformer import (
+    NUM_CONTEXT_TOKENS,
+    Params,
+    TransformerConfig,
+    init_transformer,
+    transformer_hidden_states,
+)
 
 KINDS = ("diffusion", "flow")
 DEFAULT_NUM_SAMPLE_STEPS = {"diffusion": 8, "flow": 10}
@@ -39,9 +44,7 @@ class GeneratorConfig:
             raise ValueError(f"kind={self.kind!r} is not one of {KINDS}.")
         if self.kind == "diffusion":
             if self.num_train_steps not in ALLOWED_NUM_TRAIN_STEPS:
-                raise ValueError(
-                    f"num_train_steps={self.num_train_steps}; allowed: {ALLOWED_NUM_TRAIN_STEPS}."
-                )
+                raise ValueError(f"num_train_steps={self.num_train_steps}; allowed: {ALLOWED_NUM_TRAIN_STEPS}.")
             if not 1 <= self.num_sample_steps <= self.num_train_steps:
                 raise ValueError(
                     f"num_sample_steps={self.num_sample_steps} must be in "
@@ -57,15 +60,21 @@ class GeneratorConfig:
         the trained weights, so it is left out and a loaded policy computes in float32.
         """
         net = {k: v for k, v in dataclasses.asdict(self.net).items() if k != "matmul_dtype"}
-        return {"kind": self.kind, "net": net,
-                "num_sample_steps": self.num_sample_steps,
-                "num_train_steps": self.num_train_steps}
+        return {
+            "kind": self.kind,
+            "net": net,
+            "num_sample_steps": self.num_sample_steps,
+            "num_train_steps": self.num_train_steps,
+        }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> "GeneratorConfig":
-        return cls(kind=d["kind"], net=TransformerConfig(**d["net"]),
-                   num_sample_steps=int(d["num_sample_steps"]),
-                   num_train_steps=int(d["num_train_steps"]))
+    def from_dict(cls, d: dict[str, Any]) -> GeneratorConfig:
+        return cls(
+            kind=d["kind"],
+            net=TransformerConfig(**d["net"]),
+            num_sample_steps=int(d["num_sample_steps"]),
+            num_train_steps=int(d["num_train_steps"]),
+        )
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -114,7 +123,7 @@ class FrozenPolicy:
     def num_sample_steps(self) -> int:
         return self.config.num_sample_steps
 
-    def with_sample_steps(self, num_sample_steps: int) -> "FrozenPolicy":
+    def with_sample_steps(self, num_sample_steps: int) -> FrozenPolicy:
         """The same policy sampled with another K (DDIM or Euler steps)."""
         config = dataclasses.replace(self.config, num_sample_steps=int(num_sample_steps))
         return dataclasses.replace(self, config=config)
@@ -123,7 +132,7 @@ class FrozenPolicy:
     def matmul_dtype(self) -> str:
         return self.config.net.matmul_dtype
 
-    def with_matmul_dtype(self, matmul_dtype: str) -> "FrozenPolicy":
+    def with_matmul_dtype(self, matmul_dtype: str) -> FrozenPolicy:
         """The same policy (same params) whose Transformer matmuls compute at `matmul_dtype`.
 
         "float32" (default) or "bfloat16" (dlsrl_jax/precision.py); ValueError otherwise.
@@ -131,9 +140,16 @@ class FrozenPolicy:
         net = dataclasses.replace(self.config.net, matmul_dtype=matmul_dtype)
         return dataclasses.replace(self, config=dataclasses.replace(self.config, net=net))
 
-    def sample_normalized(self, params: Params, obs: jax.Array, z: jax.Array,
-                          delta: jax.Array | None = None, inject_mask: jax.Array | None = None,
-                          *, inject: bool = True) -> jax.Array:
+    def sample_normalized(
+        self,
+        params: Params,
+        obs: jax.Array,
+        z: jax.Array,
+        delta: jax.Array | None = None,
+        inject_mask: jax.Array | None = None,
+        *,
+        inject: bool = True,
+    ) -> jax.Array:
         """Generated chunk (B, H, d_a) in the normalised action space [-1, 1]."""
         params = jax.lax.stop_gradient(params)  # phi is frozen (never trained online)
         batch = obs.shape[0]
@@ -144,14 +160,29 @@ class FrozenPolicy:
         obs_n = normalizer.normalize_obs(params["normalizer"], obs.astype(jnp.float32))
         cfg = self.config
         if cfg.kind == "diffusion":
-            return diffusion.ddim_sample(params["net"], cfg.net, cfg.num_train_steps,
-                                         cfg.num_sample_steps, obs_n, z, delta, inject_mask,
-                                         inject=inject)
-        return flow.flow_sample(params["net"], cfg.net, cfg.num_sample_steps, obs_n, z, delta,
-                                inject_mask, inject=inject)
+            return diffusion.ddim_sample(
+                params["net"],
+                cfg.net,
+                cfg.num_train_steps,
+                cfg.num_sample_steps,
+                obs_n,
+                z,
+                delta,
+                inject_mask,
+                inject=inject,
+            )
+        return flow.flow_sample(
+            params["net"], cfg.net, cfg.num_sample_steps, obs_n, z, delta, inject_mask, inject=inject
+        )
 
-    def sample(self, params: Params, obs: jax.Array, z: jax.Array,
-               delta: jax.Array | None = None, inject_mask: jax.Array | None = None) -> jax.Array:
+    def sample(
+        self,
+        params: Params,
+        obs: jax.Array,
+        z: jax.Array,
+        delta: jax.Array | None = None,
+        inject_mask: jax.Array | None = None,
+    ) -> jax.Array:
         """a = G_phi(o, z, delta) (Eq. 6): env actions (B, H, d_a) in [-1, 1].
 
         obs: raw env observations (B, obs_dim); z: initial noise (B, H, d_a);
@@ -178,41 +209,72 @@ class FrozenPolicy:
             t0 = float(diffusion.ddim_timesteps(cfg.num_train_steps, cfg.num_sample_steps)[0])
         else:
             t0 = 0.0
-        _, per_block = transformer_hidden_states(params["net"], cfg.net, obs_n, z.astype(jnp.float32),
-                                                 jnp.full((obs.shape[0],), t0), return_all=True,
-                                                 inject=False)
+        _, per_block = transformer_hidden_states(
+            params["net"],
+            cfg.net,
+            obs_n,
+            z.astype(jnp.float32),
+            jnp.full((obs.shape[0],), t0),
+            return_all=True,
+            inject=False,
+        )
         action = per_block[:, :, NUM_CONTEXT_TOKENS:, :]
         return jnp.sqrt(jnp.mean(jnp.square(action), axis=(1, 2, 3)))
 
-    def loss(self, net_params: Params, obs_normalized: jax.Array,
-             actions_normalized: jax.Array, key: chex.PRNGKey) -> jax.Array:
+    def loss(
+        self, net_params: Params, obs_normalized: jax.Array, actions_normalized: jax.Array, key: chex.PRNGKey
+    ) -> jax.Array:
         """Behaviour-cloning loss of the generator (pretraining only; NOT stop-gradiented)."""
         cfg = self.config
         if cfg.kind == "diffusion":
-            return diffusion.diffusion_loss(net_params, cfg.net, cfg.num_train_steps,
-                                            obs_normalized, actions_normalized, key)
+            return diffusion.diffusion_loss(
+                net_params, cfg.net, cfg.num_train_steps, obs_normalized, actions_normalized, key
+            )
         return flow.flow_loss(net_params, cfg.net, obs_normalized, actions_normalized, key)
 
 
-def make_config(obs_dim: int, action_dim: int = 7, kind: str = "diffusion", *,
-                horizon: int = 4, width: int = 128, num_blocks: int = 4, num_heads: int = 4,
-                mlp_ratio: int = 4, time_embed_dim: int = 64,
-                num_sample_steps: int | None = None,
-                num_train_steps: int = 20, matmul_dtype: str = "float32") -> GeneratorConfig:
+def make_config(
+    obs_dim: int,
+    action_dim: int = 7,
+    kind: str = "diffusion",
+    *,
+    horizon: int = 4,
+    width: int = 128,
+    num_blocks: int = 4,
+    num_heads: int = 4,
+    mlp_ratio: int = 4,
+    time_embed_dim: int = 64,
+    num_sample_steps: int | None = None,
+    num_train_steps: int = 20,
+    matmul_dtype: str = "float32",
+) -> GeneratorConfig:
     """GeneratorConfig with the paper's defaults (4 blocks, width 128, 4 heads, H = 4)."""
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r} is not one of {KINDS}.")
-    net = TransformerConfig(obs_dim=obs_dim, action_dim=action_dim, horizon=horizon, width=width,
-                            num_blocks=num_blocks, num_heads=num_heads, mlp_ratio=mlp_ratio,
-                            time_embed_dim=time_embed_dim, matmul_dtype=matmul_dtype)
+    net = TransformerConfig(
+        obs_dim=obs_dim,
+        action_dim=action_dim,
+        horizon=horizon,
+        width=width,
+        num_blocks=num_blocks,
+        num_heads=num_heads,
+        mlp_ratio=mlp_ratio,
+        time_embed_dim=time_embed_dim,
+        matmul_dtype=matmul_dtype,
+    )
     if num_sample_steps is None:
         num_sample_steps = DEFAULT_NUM_SAMPLE_STEPS[kind]
-    return GeneratorConfig(kind=kind, net=net, num_sample_steps=num_sample_steps,
-                           num_train_steps=num_train_steps)
+    return GeneratorConfig(kind=kind, net=net, num_sample_steps=num_sample_steps, num_train_steps=num_train_steps)
 
 
-def init_policy(key: chex.PRNGKey, obs_dim: int, action_dim: int = 7, kind: str = "diffusion",
-                normalizer_stats: dict | None = None, **arch) -> FrozenPolicy:
+def init_policy(
+    key: chex.PRNGKey,
+    obs_dim: int,
+    action_dim: int = 7,
+    kind: str = "diffusion",
+    normalizer_stats: dict | None = None,
+    **arch,
+) -> FrozenPolicy:
     """An untrained FrozenPolicy (random net, identity normaliser unless given).
 
     `arch` keywords: horizon, width, num_blocks, num_heads, mlp_ratio,

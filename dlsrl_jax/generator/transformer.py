@@ -189,8 +189,7 @@ def attention_mask(cfg: TransformerConfig) -> jax.Array:
     return is_action[:, None] | ~is_action[None, :]
 
 
-def _self_attention(p: Params, x: jax.Array, mask: jax.Array, num_heads: int,
-                    matmul_dtype: str) -> jax.Array:
+def _self_attention(p: Params, x: jax.Array, mask: jax.Array, num_heads: int, matmul_dtype: str) -> jax.Array:
     """Masked multi-head self-attention: projections at `matmul_dtype`; scores, softmax and
     the weighted sum in float32 (T = 6 tokens: a negligible share of the FLOPs)."""
     b, t, d = x.shape
@@ -216,14 +215,14 @@ def _block(p: Params, x: jax.Array, mask: jax.Array, num_heads: int, matmul_dtyp
 # ----------------------------------------------------------------------------
 
 
-def _embed(params: Params, cfg: TransformerConfig, obs: jax.Array, x_noisy: jax.Array,
-           time: jax.Array) -> jax.Array:
+def _embed(params: Params, cfg: TransformerConfig, obs: jax.Array, x_noisy: jax.Array, time: jax.Array) -> jax.Array:
     """Token sequence (B, T, d_h) before the first block; always float32 (module docstring)."""
     f32 = "float32"  # not cfg.matmul_dtype: the embeddings read x_t and obs, kept exact
     obs_token = _dense(params["obs_embed"], obs, f32)[:, None, :]
     time_features = sinusoidal_embedding(time, cfg.time_embed_dim)
-    time_token = _dense(params["time_mlp_out"],
-                        jax.nn.gelu(_dense(params["time_mlp_in"], time_features, f32)), f32)[:, None, :]
+    time_token = _dense(params["time_mlp_out"], jax.nn.gelu(_dense(params["time_mlp_in"], time_features, f32)), f32)[
+        :, None, :
+    ]
     action_tokens = _dense(params["action_embed"], x_noisy, f32)
     tokens = jnp.concatenate([obs_token, time_token, action_tokens], axis=1)
     return tokens + params["position"][None]
@@ -301,8 +300,7 @@ def transformer_apply(
     normalised action space; time: (B,) float diffusion step or flow time
     (already scaled by the caller); delta: (B, N_a, d_h) or None.
     """
-    hidden = transformer_hidden_states(params, cfg, obs, x_noisy, time, delta, inject_mask,
-                                       inject=inject)
+    hidden = transformer_hidden_states(params, cfg, obs, x_noisy, time, delta, inject_mask, inject=inject)
     action_hidden = hidden[:, NUM_CONTEXT_TOKENS:]
     # The head (d_h -> d_a, a negligible share of the FLOPs) stays float32 like the embeddings.
     out = _dense(params["head"], _layer_norm(params["ln_out"], action_hidden), "float32")

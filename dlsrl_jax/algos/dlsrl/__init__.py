@@ -34,15 +34,17 @@ Choices where the paper is silent (documented in docs/training.md):
   * Entropy (Eq. 10) uses log pi^z only. dlsrl_rep has no learned z branch,
     so there the u branch carries the entropy term (the only learned one).
   * The mapper is an MLP u -> d_h whose output is one residual shared by the
-    N_a action tokens (DLSRL's public config); its last layer starts with
-    std 1e-3 so that f ~ 0 and the generator starts at the base policy.
-    `mapper_shared_tokens=False` (`--per-token-features`) gives one residual
-    per token, f in R^(N_a x d_h) as the paper writes it. `mapper_bound`
-    "none" (the paper) leaves f = A_omega(u) unbounded, "tanh" bounds it to
-    [-1, 1] (the CPU preset).
-  * Q_lat is an ensemble of 2 heads like Q_act; each head regresses the same
-    distillation target, min over Q_act's heads (conservative, as SAC's
-    target). The actor maximises the min over Q_lat's heads.
+    N_a action tokens (DLSRL's public config); its last layer starts small
+    so that f ~ 0 and the generator starts at the base policy.
+    `per_token_features=True` (`--per-token-features`) gives one residual
+    per token, f in R^(N_a x d_h) as the paper writes it. With the plain
+    adapter, `mapper_bound` "none" (the paper) leaves f = A_omega(u)
+    unbounded and "tanh" bounds it to [-1, 1]; the published adapter
+    bounds it as tanh(feature_scale f) (dlsrl_jax/adapter.py).
+  * Q_lat is an ensemble of heads like Q_act. With distill_pairing
+    "paired" (DSRL's code, the default) head i regresses on Q_act's head i;
+    with "min" every head regresses on the min over Q_act's heads. The
+    actor maximises the min over Q_lat's heads.
   * Networks: MLPs with LayerNorm + Tanh after every hidden layer (DSRL).
     `matmul_dtype` "bfloat16" computes their Dense matmuls in bf16 (float32
     params, biases, LayerNorm, Tanh and outputs; dlsrl_jax/precision.py);

@@ -42,7 +42,7 @@ class ScaledTanhNormal:
     bound: jax.Array
 
     @classmethod
-    def from_head(cls, mean: jax.Array, log_std: jax.Array, bound, log_std_min: float) -> "ScaledTanhNormal":
+    def from_head(cls, mean: jax.Array, log_std: jax.Array, bound, log_std_min: float) -> ScaledTanhNormal:
         """The distribution a network head's (mean, log std) give, offset so that 0 means N(0, 1).
 
         The pre-tanh std is exp(log_std) / bound, clamped to [log_std_min, LOG_STD_MAX] in log:

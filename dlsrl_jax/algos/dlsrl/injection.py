@@ -23,7 +23,7 @@ def adapter_features(spec: AgentSpec, mapper_params, u: jax.Array) -> jax.Array:
     """f = A_omega(u) in its compact form (B, f_size) (Eq. 5).
 
     f_size is d_h (one row shared by the N_a action tokens) or N_a * d_h (one row
-    per token, `mapper_shared_tokens=False`). With `mapper_bound="tanh"` f is
+    per token, `per_token_features=True`). With `mapper_bound="tanh"` f is
     bounded to [-1, 1], so |delta| <= lambda_inj: Adam moves the small-init head by
     about lr per step whatever the gradient scale, so an unbounded f can grow fast
     while Q_lat's f-gradient is still extrapolation. "none" is the paper's f.
@@ -60,7 +60,7 @@ def injection_delta(spec: AgentSpec, f_compact: jax.Array, lambda_inj, gate_code
     lambda_inj at its scheduled value (dlsrl_jax/adapter.py).
     """
     b = f_compact.shape[0]
-    tokens = 1 if spec.mapper_shared_tokens else spec.num_action_tokens
+    tokens = spec.num_action_tokens if spec.per_token_features else 1
     if spec.published:
         chex.assert_shape(gate_code, (b, adapter_lib.GATE_DIM))
         d = adapter_lib.delta(spec.adapter, f_compact, gate_code, lambda_inj).reshape(b, tokens, spec.token_width)
@@ -77,8 +77,9 @@ def latent_adapter_input(spec: AgentSpec, lat: Latents, f_compact: jax.Array, la
     return f_compact
 
 
-def generate_actions(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams,
-                     obs: jax.Array, latents: Latents, inject_mask) -> jax.Array:
+def generate_actions(
+    spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams, obs: jax.Array, latents: Latents, inject_mask
+) -> jax.Array:
     """a = G_phi(o, z, lambda_inj * A_omega(u)) (Eq. 6); no injection without u.
 
     The generator's params pass through stop_gradient: phi is frozen, gradients
@@ -93,15 +94,32 @@ def generate_actions(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hpa
     return actions
 
 
-def joint_decode(spec: AgentSpec, policy, gen_params, mapper_params, hp: Hparams, obs_a, lat_a: Latents,
-                 obs_b, lat_b: Latents, inject_mask) -> tuple[jax.Array, jax.Array]:
+def joint_decode(
+    spec: AgentSpec,
+    policy,
+    gen_params,
+    mapper_params,
+    hp: Hparams,
+    obs_a,
+    lat_a: Latents,
+    obs_b,
+    lat_b: Latents,
+    inject_mask,
+) -> tuple[jax.Array, jax.Array]:
     """Decode two batches in one generator call (the TD target's a' and distillation's a^).
 
     Both use the mapper of the current step (a constant: no gradient); concatenating them
     halves the number of (small, on CPU overhead-bound) generator calls per update.
     """
     n = obs_a.shape[0]
-    actions = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(mapper_params), hp,
-                               jnp.concatenate([obs_a, obs_b], axis=0), concat_latents(lat_a, lat_b),
-                               inject_mask)
+    actions = generate_actions(
+        spec,
+        policy,
+        gen_params,
+        jax.lax.stop_gradient(mapper_params),
+        hp,
+        jnp.concatenate([obs_a, obs_b], axis=0),
+        concat_latents(lat_a, lat_b),
+        inject_mask,
+    )
     return actions[:n], actions[n:]

@@ -79,8 +79,9 @@ def concat_latents(a: Latents, b: Latents) -> Latents:
     return jax.tree.map(cat, a, b, is_leaf=lambda x: x is None)
 
 
-def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key,
-                  deterministic: bool = False) -> Latents:
+def actor_latents(
+    spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, key, deterministic: bool = False
+) -> Latents:
     """(z, u) ~ pi_theta(. | o) (Eq. 4); z ~ N(0, I) where the algorithm does not learn z.
 
     deterministic=True gives the squashed means (evaluation); a prior z is then
@@ -94,8 +95,9 @@ def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, ke
     pos = 0
     if spec.learns_z:
         pos = 2 * spec.z_size
-        dist = ScaledTanhNormal.from_head(out[:, :spec.z_size], out[:, spec.z_size:pos], hp.noise_magnitude,
-                                          spec.log_std_min)
+        dist = ScaledTanhNormal.from_head(
+            out[:, : spec.z_size], out[:, spec.z_size : pos], hp.noise_magnitude, spec.log_std_min
+        )
         draw = dist.draw(k_z, deterministic)
         z, logp_z, logp_z_unit = draw.value.reshape((b,) + spec.z_shape), draw.log_prob, draw.unit_log_prob
     else:
@@ -103,13 +105,13 @@ def actor_latents(spec: AgentSpec, actor_params, hp: Hparams, obs: jax.Array, ke
     u = g = None
     logp_u = zero
     if spec.learns_u:
-        mean, log_std = out[:, pos:pos + spec.u_dim], out[:, pos + spec.u_dim:pos + 2 * spec.u_dim]
+        mean, log_std = out[:, pos : pos + spec.u_dim], out[:, pos + spec.u_dim : pos + 2 * spec.u_dim]
         if spec.published:  # the control code starts narrow (DLSRL: control_log_std_init -2)
             log_std = log_std + spec.adapter.control_log_std_init
         draw = ScaledTanhNormal.from_head(mean, log_std, jnp.float32(1.0), spec.log_std_min).draw(k_u, deterministic)
         u, logp_u = draw.value, draw.log_prob
     if spec.published:
-        g = _gate_code(spec, out[:, pos + 2 * spec.u_dim:], jax.random.fold_in(k_u, 1), deterministic)
+        g = _gate_code(spec, out[:, pos + 2 * spec.u_dim :], jax.random.fold_in(k_u, 1), deterministic)
     return Latents(z=z, u=u, logp_z=logp_z, logp_u=logp_u, logp_z_unit=logp_z_unit, g=g)
 
 
@@ -119,9 +121,10 @@ def _gate_code(spec: AgentSpec, out: jax.Array, key, deterministic: bool) -> jax
     Its log std starts at the control code's (inferred: the configs set one init for both codes).
     """
     chex.assert_shape(out, (None, 2 * adapter_lib.GATE_DIM))
-    mean, log_std = out[:, :adapter_lib.GATE_DIM], out[:, adapter_lib.GATE_DIM:]
-    dist = ScaledTanhNormal.from_head(mean, log_std + spec.adapter.control_log_std_init, jnp.float32(1.0),
-                                      spec.log_std_min)
+    mean, log_std = out[:, : adapter_lib.GATE_DIM], out[:, adapter_lib.GATE_DIM :]
+    dist = ScaledTanhNormal.from_head(
+        mean, log_std + spec.adapter.control_log_std_init, jnp.float32(1.0), spec.log_std_min
+    )
     return dist.draw(key, deterministic).value
 
 

@@ -19,8 +19,9 @@ from dlsrl_jax.algos.dlsrl.spec import AgentSpec
 from dlsrl_jax.algos.hparams import Hparams
 
 
-def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat_next: Latents,
-                   next_actions: jax.Array | None) -> jax.Array:
+def td_target_from(
+    spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat_next: Latents, next_actions: jax.Array | None
+) -> jax.Array:
     """y = r + (1 - terminal) gamma^(1 or k) [min_i Q_targ_i(o', a') - alpha log pi(z' | o')] (sg).
 
     The alpha term (log pi, or log pi - log N(0, I) with the prior-KL regulariser)
@@ -46,14 +47,16 @@ def td_target_from(spec: AgentSpec, params: AgentParams, hp: Hparams, batch, lat
     return jax.lax.stop_gradient(batch["reward"] + bootstrap * v_next)
 
 
-def td_target(spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, batch, key,
-              inject_mask) -> jax.Array:
+def td_target(
+    spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, batch, key, inject_mask
+) -> jax.Array:
     """td_target_from with its own draw of (z', u') ~ pi(o') from `key` and its own decode of a'."""
     lat = actor_latents(spec, params.actor, hp, batch["next_obs"], key)
     next_actions = None
     if spec.has_action_critic:
-        next_actions = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp,
-                                        batch["next_obs"], lat, inject_mask)
+        next_actions = generate_actions(
+            spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, batch["next_obs"], lat, inject_mask
+        )
     return td_target_from(spec, params, hp, batch, lat, next_actions)
 
 
@@ -66,8 +69,9 @@ def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax
     return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1))
 
 
-def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array,
-                         key) -> tuple[Latents, jax.Array | None]:
+def distillation_latents(
+    spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array, key
+) -> tuple[Latents, jax.Array | None]:
     """Eq. 9's inputs: z^ ~ N(0, I), u^ (and the gate code g^) ~ pi(o), Q_lat's adapter input, all sg.
 
     Returns (latents, adapter input): f^ = A(u^) for the plain adapter (Q_lat(o, z, f)), the
@@ -98,8 +102,9 @@ def distillation_latents(spec: AgentSpec, params: AgentParams, hp: Hparams, obs:
     return lat_hat, f_hat
 
 
-def distillation_loss_from(spec: AgentSpec, q_lat_params, q_act_params, obs: jax.Array, lat: Latents,
-                           f_hat: jax.Array | None, a_hat: jax.Array):
+def distillation_loss_from(
+    spec: AgentSpec, q_lat_params, q_act_params, obs: jax.Array, lat: Latents, f_hat: jax.Array | None, a_hat: jax.Array
+):
     """(Q_lat(o, z^, f^) - sg[Q_act(o, a^)])^2 (Eq. 9), a^ = G(o, z^, delta^) decoded by the caller.
 
     The target of head i is Q_act's head i (DSRL, `distill_paired`) or the min over Q_act's
@@ -116,12 +121,20 @@ def distillation_loss_from(spec: AgentSpec, q_lat_params, q_act_params, obs: jax
     return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1)), jnp.mean(target)
 
 
-def distillation_loss(spec: AgentSpec, policy, gen_params, q_lat_params, params: AgentParams,
-                      hp: Hparams, obs: jax.Array, key, inject_mask):
+def distillation_loss(
+    spec: AgentSpec,
+    policy,
+    gen_params,
+    q_lat_params,
+    params: AgentParams,
+    hp: Hparams,
+    obs: jax.Array,
+    key,
+    inject_mask,
+):
     """Eq. 9 end to end, with its own draw of (z^, u^) from `key` and decode of a^: gradients reach nu only."""
     lat, f_hat = distillation_latents(spec, params, hp, obs, key)
-    a_hat = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, obs,
-                             lat, inject_mask)
+    a_hat = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, obs, lat, inject_mask)
     return distillation_loss_from(spec, q_lat_params, params.q_act, obs, lat, f_hat, a_hat)
 
 
@@ -132,26 +145,31 @@ def _actor_adapter_input(spec: AgentSpec, mapper_params, lat: Latents, hp: Hpara
     reads the scaled codes and the adapter's penalties join the loss; plain: f = A(u).
     """
     if spec.published:
-        lat = lat.replace(u=adapter_lib.scale_gradient(lat.u, spec.adapter.gradient_scale),
-                          g=adapter_lib.scale_gradient(lat.g, spec.adapter.gradient_scale))
+        lat = lat.replace(
+            u=adapter_lib.scale_gradient(lat.u, spec.adapter.gradient_scale),
+            g=adapter_lib.scale_gradient(lat.g, spec.adapter.gradient_scale),
+        )
         f = adapter_features(spec, mapper_params, lat.u)
-        return lat, latent_adapter_input(spec, lat, f, hp.lambda_inj), adapter_lib.penalties(spec.adapter, f,
-                                                                                              lat.u, lat.g)
+        return (
+            lat,
+            latent_adapter_input(spec, lat, f, hp.lambda_inj),
+            adapter_lib.penalties(spec.adapter, f, lat.u, lat.g),
+        )
     if spec.learns_u:
         return lat, adapter_features(spec, mapper_params, lat.u), None
     return lat, None, None
 
 
-def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: Hparams,
-               obs: jax.Array, key):
+def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: Hparams, obs: jax.Array, key):
     """Eq. 10: alpha log pi^z(z | o) - Q_lat(o, z, f), f = A(u); grads to theta and omega.
 
     Q_lat's params and alpha are constants here. Returns (loss, (regulariser term,
     entropy-branch log pi)); the regulariser is log pi (paper) or the prior KL estimate.
     """
     actor_params, mapper_params = actor_and_mapper
-    lat, adapter_in, penalty = _actor_adapter_input(spec, mapper_params,
-                                                    actor_latents(spec, actor_params, hp, obs, key), hp)
+    lat, adapter_in, penalty = _actor_adapter_input(
+        spec, mapper_params, actor_latents(spec, actor_params, hp, obs, key), hp
+    )
     q = jnp.min(q_lat_values(spec, jax.lax.stop_gradient(q_lat_params), obs, lat.z, adapter_in), axis=0)
     reg = lat.regulariser(spec)
     alpha = jax.lax.stop_gradient(jnp.exp(log_alpha))

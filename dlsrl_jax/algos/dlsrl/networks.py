@@ -29,8 +29,7 @@ def actor_net(spec: AgentSpec) -> MLP:
     N(0, I)), which cost the Lift base policy 16 of its 46 points before any update.
     """
     out = 2 * (spec.z_size * spec.learns_z + spec.u_dim * spec.learns_u + spec.gate_size)
-    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=0.0,
-               matmul_dtype=spec.matmul_dtype)
+    return MLP(spec.hidden_width, spec.hidden_layers, out, out_init_std=0.0, matmul_dtype=spec.matmul_dtype)
 
 
 def actor_apply(spec: AgentSpec, actor_params, obs: jax.Array) -> jax.Array:
@@ -45,8 +44,13 @@ def mapper_net(spec: AgentSpec) -> MLP:
     `hidden_dim` (DLSRL's 128) and its own init std, the plain one two hidden layers.
     """
     if spec.published:
-        return MLP(spec.mapper_width, 1, spec.f_size, out_init_std=spec.adapter.feature_init_std,
-                   matmul_dtype=spec.matmul_dtype)
+        return MLP(
+            spec.mapper_width,
+            1,
+            spec.f_size,
+            out_init_std=spec.adapter.feature_init_std,
+            matmul_dtype=spec.matmul_dtype,
+        )
     return MLP(spec.mapper_width, 2, spec.f_size, out_init_std=1e-3, matmul_dtype=spec.matmul_dtype)
 
 
@@ -89,8 +93,7 @@ def q_act_values(spec: AgentSpec, params, obs: jax.Array, actions: jax.Array) ->
     return ensemble_apply(critic_net(spec), params, x)
 
 
-def q_lat_values(spec: AgentSpec, params, obs: jax.Array, z: jax.Array,
-                 adapter_in: jax.Array | None) -> jax.Array:
+def q_lat_values(spec: AgentSpec, params, obs: jax.Array, z: jax.Array, adapter_in: jax.Array | None) -> jax.Array:
     """Q_lat(o, z, .) for every ensemble member: (E, B).
 
     adapter_in (injection.latent_adapter_input): the mapper output f (plain adapter, Eq. 9's
@@ -134,12 +137,21 @@ def init_agent(spec: AgentSpec, key, hp: Hparams) -> tuple[AgentParams, AgentOpt
     actor = actor_net(spec).init(k_actor, jnp.zeros((1, spec.obs_dim)))
     mapper = mapper_net(spec).init(k_mapper, jnp.zeros((1, spec.u_dim))) if spec.learns_u else None
     e = spec.critic_ensemble
-    q_act = ensemble_init(critic_net(spec), k_qa, action_critic_in_dim(spec), e) \
-        if spec.has_action_critic else None
+    q_act = ensemble_init(critic_net(spec), k_qa, action_critic_in_dim(spec), e) if spec.has_action_critic else None
     q_lat = ensemble_init(critic_net(spec), k_ql, latent_critic_in_dim(spec), e)
-    params = AgentParams(actor=actor, mapper=mapper, q_act=q_act, q_act_target=q_act,
-                         q_lat=q_lat, q_lat_target=None if spec.has_action_critic else q_lat,
-                         log_alpha=log_alpha)
-    opt = AgentOptStates(actor=adam_init((actor, mapper)), q_act=None if q_act is None else adam_init(q_act),
-                         q_lat=adam_init(q_lat), alpha=adam_init(log_alpha))
+    params = AgentParams(
+        actor=actor,
+        mapper=mapper,
+        q_act=q_act,
+        q_act_target=q_act,
+        q_lat=q_lat,
+        q_lat_target=None if spec.has_action_critic else q_lat,
+        log_alpha=log_alpha,
+    )
+    opt = AgentOptStates(
+        actor=adam_init((actor, mapper)),
+        q_act=None if q_act is None else adam_init(q_act),
+        q_lat=adam_init(q_lat),
+        alpha=adam_init(log_alpha),
+    )
     return params, opt

@@ -27,7 +27,7 @@ class AgentSpec:
     hidden_width: int = 256
     hidden_layers: int = 2
     mapper_width: int = 128
-    mapper_shared_tokens: bool = True
+    per_token_features: bool = False
     mapper_bound: str = "none"  # "none" (paper): f = A_omega(u); "tanh": f = tanh(A_omega(u))
     critic_ensemble: int = 2
     batch_size: int = 64
@@ -92,25 +92,37 @@ class AgentSpec:
     @property
     def f_size(self) -> int:
         """Size of the compact adapter feature the mapper outputs."""
-        tokens = 1 if self.mapper_shared_tokens else self.num_action_tokens
+        tokens = self.num_action_tokens if self.per_token_features else 1
         return tokens * self.token_width
 
 
 def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
     """The AgentSpec of `cfg.algo` on the frozen `policy` (its shapes) with the run's settings."""
     return AgentSpec(
-        algo=cfg.algo, obs_dim=policy.obs_dim, horizon=policy.horizon,
-        action_dim=policy.action_dim, num_action_tokens=policy.num_action_tokens,
-        token_width=policy.width, u_dim=cfg.u_dim, hidden_width=cfg.hidden_width,
-        hidden_layers=cfg.hidden_layers, mapper_width=cfg.mapper_width,
-        mapper_shared_tokens=cfg.mapper_shared_tokens, mapper_bound=cfg.mapper_bound,
+        algo=cfg.algo,
+        obs_dim=policy.obs_dim,
+        horizon=policy.horizon,
+        action_dim=policy.action_dim,
+        num_action_tokens=policy.num_action_tokens,
+        token_width=policy.width,
+        u_dim=cfg.u_dim,
+        hidden_width=cfg.hidden_width,
+        hidden_layers=cfg.hidden_layers,
+        mapper_width=cfg.mapper_width,
+        per_token_features=cfg.per_token_features,
+        mapper_bound=cfg.mapper_bound,
         critic_ensemble=cfg.critic_ensemble,
-        batch_size=cfg.batch_size, latent_regulariser=cfg.latent_regulariser,
-        td_regulariser=cfg.td_regulariser, matmul_dtype=cfg.matmul_dtype,
-        adapter=adapter_spec_from_config(cfg), **obs_bounds_from(cfg, policy),
-        discount_per_chunk=cfg.discount_mode == "chunk", distill_paired=cfg.distill_pairing == "paired",
+        batch_size=cfg.batch_size,
+        latent_regulariser=cfg.latent_regulariser,
+        td_regulariser=cfg.td_regulariser,
+        matmul_dtype=cfg.matmul_dtype,
+        adapter=adapter_spec_from_config(cfg),
+        **obs_bounds_from(cfg, policy),
+        discount_per_chunk=cfg.discount_mode == "chunk",
+        distill_paired=cfg.distill_pairing == "paired",
         log_std_min=float(cfg.log_std_min),
-        distill_steps_after=cfg.distill_steps if cfg.distill_schedule == "after_updates" else 0)
+        distill_steps_after=cfg.distill_steps if cfg.distill_schedule == "after_updates" else 0,
+    )
 
 
 def adapter_spec_from_config(cfg: TrainConfig) -> adapter_lib.AdapterSpec | None:
@@ -118,12 +130,22 @@ def adapter_spec_from_config(cfg: TrainConfig) -> adapter_lib.AdapterSpec | None
     if cfg.adapter != "published":
         return None
     return adapter_lib.AdapterSpec(
-        gate_max=cfg.gate_max, gate_logit_scale=cfg.gate_logit_scale, gate_logit_bias=cfg.gate_logit_bias,
-        feature_scale=cfg.feature_scale, feature_init_std=cfg.feature_init_std,
-        control_log_std_init=cfg.control_log_std_init, critic_effect_scale=cfg.critic_effect_scale,
-        l2=cfg.adapter_l2, gate_l1=cfg.adapter_gate_l1, control_l2=cfg.control_code_l2,
-        gate_code_l2=cfg.gate_code_l2, gradient_scale=cfg.adapter_gradient_scale,
-        warmup=cfg.adapter_warmup, ramp=cfg.adapter_ramp, critic_input=cfg.latent_critic_input)
+        gate_max=cfg.gate_max,
+        gate_logit_scale=cfg.gate_logit_scale,
+        gate_logit_bias=cfg.gate_logit_bias,
+        feature_scale=cfg.feature_scale,
+        feature_init_std=cfg.feature_init_std,
+        control_log_std_init=cfg.control_log_std_init,
+        critic_effect_scale=cfg.critic_effect_scale,
+        l2=cfg.adapter_l2,
+        gate_l1=cfg.adapter_gate_l1,
+        control_l2=cfg.control_code_l2,
+        gate_code_l2=cfg.gate_code_l2,
+        gradient_scale=cfg.adapter_gradient_scale,
+        warmup=cfg.adapter_warmup,
+        ramp=cfg.adapter_ramp,
+        critic_input=cfg.latent_critic_input,
+    )
 
 
 def obs_bounds_from(cfg: TrainConfig, policy) -> dict:
@@ -132,12 +154,13 @@ def obs_bounds_from(cfg: TrainConfig, policy) -> dict:
         return {}
     found = getattr(policy, "metadata", {}).get("agent_obs_range")
     if found is None:
-        raise ValueError("--obs-normalization=minmax needs the base policy's agent_obs_range.json (the "
-                         "demonstrations' per-feature range; make it with python -m dlsrl_jax.obs_range), "
-                         "and this policy has none; or pass --obs-normalization=none")
+        raise ValueError(
+            "--obs-normalization=minmax needs the base policy's agent_obs_range.json (the "
+            "demonstrations' per-feature range; make it with python -m dlsrl_jax.obs_range), "
+            "and this policy has none; or pass --obs-normalization=none"
+        )
     if len(found["low"]) != policy.obs_dim or len(found["high"]) != policy.obs_dim:
-        raise ValueError(f"agent_obs_range.json has {len(found['low'])} features, the policy reads "
-                         f"{policy.obs_dim}")
+        raise ValueError(f"agent_obs_range.json has {len(found['low'])} features, the policy reads {policy.obs_dim}")
     return dict(obs_low=tuple(float(v) for v in found["low"]), obs_high=tuple(float(v) for v in found["high"]))
 
 

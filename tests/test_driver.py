@@ -7,17 +7,17 @@ import pathlib
 
 import numpy as np
 import pytest
+from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 from configs.train import TrainConfig, parse_sweep
+from dlsrl_jax import driver
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
-from dlsrl_jax import sweep
-from test_loop_toyenv import shared_env, shared_policy, tiny_config
 
 
 def test_grid_of_settings_and_seeds():
     cfg = tiny_config(sweep=parse_sweep(["lambda_inj=0,0.03,0.06,0.09"]), seeds=3, seed=5)
-    runs = sweep.enumerate_agents(cfg, pathlib.Path("out"))
+    runs = driver.enumerate_agents(cfg, pathlib.Path("out"))
     assert len(runs) == 12
     assert [r.seed for r in runs[:3]] == [5, 6, 7]
     assert sorted({r.hparams["lambda_inj"] for r in runs}) == [0.0, 0.03, 0.06, 0.09]
@@ -25,11 +25,16 @@ def test_grid_of_settings_and_seeds():
     assert runs[4].name == "lambda_inj=0.03_seed=6"
     # other hyperparameters keep the config's value
     assert all(r.hparams["tau"] == cfg.tau for r in runs)
-    grid = sweep.enumerate_agents(tiny_config(sweep=parse_sweep(["lambda_inj=0,0.06", "tau=0.01,0.02"])),
-                                  pathlib.Path("o"))
+    grid = driver.enumerate_agents(
+        tiny_config(sweep=parse_sweep(["lambda_inj=0,0.06", "tau=0.01,0.02"])), pathlib.Path("o")
+    )
     assert {(r.hparams["lambda_inj"], r.hparams["tau"]) for r in grid} == {
-        (0.0, 0.01), (0.0, 0.02), (0.06, 0.01), (0.06, 0.02)}
-    single = sweep.enumerate_agents(tiny_config(), pathlib.Path("o"))
+        (0.0, 0.01),
+        (0.0, 0.02),
+        (0.06, 0.01),
+        (0.06, 0.02),
+    }
+    single = driver.enumerate_agents(tiny_config(), pathlib.Path("o"))
     assert len(single) == 1 and single[0].directory == pathlib.Path("o")
 
 
@@ -50,9 +55,8 @@ def lambda_sweep(tmp_path_factory):
     cfg = tiny_config(sweep=parse_sweep(["lambda_inj=0,0.5"]), seeds=2, checkpoints=False)
     programs = loop_lib.cached_programs(cfg, shared_env(), shared_policy())
     # the program may already hold the 1-agent compile of another test file: count what is added
-    before = {"train_interval": programs.train_interval._cache_size(),
-              "evaluate": programs.evaluate._cache_size()}
-    result = sweep.run_training(cfg, shared_env(), shared_policy(), out, progress=False)
+    before = {"train_interval": programs.train_interval._cache_size(), "evaluate": programs.evaluate._cache_size()}
+    result = driver.run_training(cfg, shared_env(), shared_policy(), out, progress=False)
     return out, cfg, result, before
 
 
@@ -97,11 +101,11 @@ def test_identity_ignores_the_u_branch_only_where_there_is_none():
     """A preset's lambda_inj change orphans no base or DSRL run, but does tell DLSRL runs apart."""
     for algo in ("base", "dsrl", "jsrl"):
         old, new = TrainConfig(algo=algo, lambda_inj=0.03), TrainConfig(algo=algo, lambda_inj=0.005)
-        assert "lambda_inj" not in sweep.config_identity(new)
-        saved_before = {**sweep.config_identity(old), "lambda_inj": 0.03}  # as saved before the change
-        assert sweep.identity_matches(saved_before, new)
-        assert not sweep.identity_matches({**saved_before, "utd": 99}, new)
+        assert "lambda_inj" not in driver.config_identity(new)
+        saved_before = {**driver.config_identity(old), "lambda_inj": 0.03}  # as saved before the change
+        assert driver.identity_matches(saved_before, new)
+        assert not driver.identity_matches({**saved_before, "utd": 99}, new)
     old, new = TrainConfig(algo="dlsrl", lambda_inj=0.03), TrainConfig(algo="dlsrl", lambda_inj=0.005)
-    assert sweep.identity_matches(sweep.config_identity(new), new)
-    assert not sweep.identity_matches(sweep.config_identity(old), new)
-    assert not sweep.identity_matches(None, new)
+    assert driver.identity_matches(driver.config_identity(new), new)
+    assert not driver.identity_matches(driver.config_identity(old), new)
+    assert not driver.identity_matches(None, new)

@@ -22,20 +22,19 @@ import itertools
 import pathlib
 import sys
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import numpy as np
 
 from configs import train as config_lib
 from configs.train import INJECTING_ALGOS, TrainConfig
-from dlsrl_jax import distributed
+from dlsrl_jax import distributed, generator, provenance
 from dlsrl_jax import episodes as episodes_lib
-from dlsrl_jax import generator
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
 from dlsrl_jax import progress as progress_lib
-from dlsrl_jax import provenance
 from dlsrl_jax import report as report_lib
 from dlsrl_jax.algos.hparams import stack_hparams
 
@@ -68,8 +67,9 @@ def load_base_policy(cfg: TrainConfig):
     else:
         policy = generator.load(cfg.env, cfg.generator)
     if policy.kind != cfg.generator:
-        raise ValueError(f"the base policy at {cfg.policy_path} is a {policy.kind} policy, but "
-                         f"--generator={cfg.generator}")
+        raise ValueError(
+            f"the base policy at {cfg.policy_path} is a {policy.kind} policy, but --generator={cfg.generator}"
+        )
     if cfg.sample_steps:
         policy = policy.with_sample_steps(cfg.sample_steps)
     return policy
@@ -88,8 +88,11 @@ def enumerate_agents(cfg: TrainConfig, out_dir: pathlib.Path) -> list[AgentRun]:
             hp = {**cfg.float_hparams(), **setting}
             label = "_".join(f"{n}={_fmt(v)}" for n, v in setting.items())
             name = f"{label}_seed={seed}" if label else f"seed={seed}"
-            runs.append(AgentRun(name=name, seed=seed, hparams=hp, setting=setting,
-                                 directory=out_dir if single else out_dir / name))
+            runs.append(
+                AgentRun(
+                    name=name, seed=seed, hparams=hp, setting=setting, directory=out_dir if single else out_dir / name
+                )
+            )
     return runs
 
 
@@ -97,18 +100,39 @@ def setting_label(run: AgentRun) -> str:
     return ", ".join(f"{n}={_fmt(v)}" for n, v in run.setting.items()) or "all seeds"
 
 
-IDENTITY_OMITTED_AT_DEFAULT = {"matmul_dtype": "float32", "td_regulariser": "soft", "inj_ramp_updates": 0.0,
-                              "dppo_microbatch": 0, **config_lib.LEGACY_VALUES}
+IDENTITY_OMITTED_AT_DEFAULT = {
+    "matmul_dtype": "float32",
+    "td_regulariser": "soft",
+    "inj_ramp_updates": 0.0,
+    "dppo_microbatch": 0,
+    **config_lib.LEGACY_VALUES,
+}
 
 # The published adapter's own settings: they define the computation only with --adapter=published.
-PUBLISHED_ADAPTER_FIELDS = ("latent_critic_input", "gate_max", "gate_logit_scale", "gate_logit_bias",
-                            "feature_scale", "feature_init_std", "control_log_std_init",
-                            *config_lib.TASK_ADAPTER_FIELDS)
+PUBLISHED_ADAPTER_FIELDS = (
+    "latent_critic_input",
+    "gate_max",
+    "gate_logit_scale",
+    "gate_logit_bias",
+    "feature_scale",
+    "feature_init_std",
+    "control_log_std_init",
+    *config_lib.TASK_ADAPTER_FIELDS,
+)
 
 
 # The u branch's settings: they define the computation only for an algorithm that injects.
-INJECTION_FIELDS = ("lambda_inj", "inj_ramp_updates", "u_dim", "mapper_width", "mapper_shared_tokens",
-                    "mapper_bound", "inject_blocks", "adapter", *PUBLISHED_ADAPTER_FIELDS)
+INJECTION_FIELDS = (
+    "lambda_inj",
+    "inj_ramp_updates",
+    "u_dim",
+    "mapper_width",
+    "per_token_features",
+    "mapper_bound",
+    "inject_blocks",
+    "adapter",
+    *PUBLISHED_ADAPTER_FIELDS,
+)
 
 
 def _relevant(identity: dict) -> dict:
@@ -148,7 +172,7 @@ def identity_matches(saved: dict | None, cfg: TrainConfig) -> bool:
     Identities saved before the u branch's settings were left out for the algorithms
     without one still carry them; they are ignored on both sides.
     """
-    return saved is not None and _relevant(saved) == config_identity(cfg)
+    return saved is not None and _relevant(config_lib.with_current_names(saved)) == config_identity(cfg)
 
 
 def _host_scalars(tree: dict, i: int) -> dict[str, float]:
@@ -174,15 +198,23 @@ def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_tic
     hp = stack_hparams([a.hparams for a in agents])
     programs = loop_lib.cached_programs(cfg, env, policy, progress_ticks)
     # each agent is scored on its training seed's episodes (paired with other methods' same seed)
-    episodes = episodes_lib.agent_episodes(cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes,
-                                           cfg.selection_episodes)
+    episodes = episodes_lib.agent_episodes(
+        cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes, cfg.selection_episodes
+    )
     return agents, hp, programs, episodes
 
 
-def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, progress: bool = True,
-                 stop_after_intervals: int | None = None,
-                 placement: distributed.Placement | None = None,
-                 on_interval: Callable[[int], None] | None = None) -> RunResult:
+def run_training(
+    cfg: TrainConfig,
+    env,
+    policy,
+    out_dir: str | pathlib.Path,
+    *,
+    progress: bool = True,
+    stop_after_intervals: int | None = None,
+    placement: distributed.Placement | None = None,
+    on_interval: Callable[[int], None] | None = None,
+) -> RunResult:
     """Train every agent of `cfg`, writing each run folder; see io.py for the layout.
 
     Every evaluation runs the eval seed's reporting and selection episodes
@@ -210,47 +242,83 @@ def run_training(cfg: TrainConfig, env, policy, out_dir: str | pathlib.Path, *, 
     states, hp, gen_params, episodes = place_arguments(placement, states, hp, policy.params, episodes)
     if not resumed:
         rows = _evaluate_base(cfg, agents, programs, (states, hp, gen_params, episodes), shown, start)
-    shown.start_training(n_intervals * steps_per_interval, done_intervals * steps_per_interval,
-                         programs.env_steps_per_iteration, f"{cfg.algo} {cfg.env} x{len(agents)}")
-    train_seconds, train_steps = 0.0, 0
+    shown.start_training(
+        n_intervals * steps_per_interval,
+        done_intervals * steps_per_interval,
+        programs.env_steps_per_iteration,
+        f"{cfg.algo} {cfg.env} x{len(agents)}",
+    )
     stop = n_intervals if stop_after_intervals is None else min(n_intervals, done_intervals + stop_after_intervals)
     try:
-        for interval in range(done_intervals, stop):
-            t0 = time.time()
-            states = _train_and_record(cfg, agents, programs, (states, hp, gen_params, episodes),
-                                       rows, best, latest, interval, time_offset - start)
-            dt = time.time() - t0
-            train_seconds += dt
-            train_steps += steps_per_interval * len(agents)
-            succ = np.asarray([rows[a.name][-1]["success_rate"] for a in agents])
-            shown.interval_done((interval + 1) * steps_per_interval,
-                                sps=f"{steps_per_interval * len(agents) / dt:.0f}", success=f"{100 * succ.mean():.0f}%")
+        states, train_seconds, train_steps = _train_intervals(
+            cfg, agents, programs, (states, hp, gen_params, episodes), rows, best, latest,
+            range(done_intervals, stop), time_offset - start, shown,
+        )  # fmt: skip
     finally:
         shown.close()
 
     if len(agents) > 1:
         write_sweep_summary(cfg, agents, rows, out_dir)
-    return RunResult(agents=agents, rows=rows, compile_counts={
-        "train_interval": programs.train_interval._cache_size(),
-        "evaluate": programs.evaluate._cache_size()},
+    return RunResult(
+        agents=agents,
+        rows=rows,
+        compile_counts={
+            "train_interval": programs.train_interval._cache_size(),
+            "evaluate": programs.evaluate._cache_size(),
+        },
         wall_time=time.time() - start,
-        env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"))
+        env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"),
+    )
+
+
+def _train_intervals(cfg, agents, programs, args, rows, best, latest, intervals: range, wall_offset, shown):
+    """The training intervals `intervals` of a run, each with its evaluation, rows and checkpoints;
+    returns (states, seconds spent, env steps of all agents done)."""
+    states, hp, gen_params, episodes = args
+    steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
+    seconds = 0.0
+    for interval in intervals:
+        t0 = time.time()
+        states = _train_and_record(
+            cfg, agents, programs, (states, hp, gen_params, episodes), rows, best, latest, interval, wall_offset
+        )
+        dt = time.time() - t0
+        seconds += dt
+        succ = np.asarray([rows[a.name][-1]["success_rate"] for a in agents])
+        shown.interval_done(
+            (interval + 1) * steps_per_interval,
+            sps=f"{steps_per_interval * len(agents) / dt:.0f}",
+            success=f"{100 * succ.mean():.0f}%",
+        )
+    return states, seconds, len(intervals) * steps_per_interval * len(agents)
 
 
 def _evaluate_base(cfg: TrainConfig, agents: list[AgentRun], programs, args, shown, start: float):
     """The frozen base policy's evaluation rows (the first row of every agent), with its phase lines."""
-    shown.say(f"evaluating the frozen base policy: {cfg.eval_episodes} reporting + {cfg.selection_episodes} "
-              f"selection episodes x {len(agents)} agents in one batch (the first evaluation compiles)")
+    shown.say(
+        f"evaluating the frozen base policy: {cfg.eval_episodes} reporting + {cfg.selection_episodes} "
+        f"selection episodes x {len(agents)} agents in one batch (the first evaluation compiles)"
+    )
     # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
     base_eval = jax.block_until_ready(programs.evaluate_base(*args))
     rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
-    shown.phase_done(f"base policy: {100 * np.mean([r[0]['success_rate'] for r in rows.values()]):.1f} % "
-                     "reporting success")
+    shown.phase_done(
+        f"base policy: {100 * np.mean([r[0]['success_rate'] for r in rows.values()]):.1f} % reporting success"
+    )
     return rows
 
 
-def _train_and_record(cfg: TrainConfig, agents: list[AgentRun], programs, args, rows: dict, best: dict,
-                      latest: pathlib.Path, interval: int, wall_offset: float):
+def _train_and_record(
+    cfg: TrainConfig,
+    agents: list[AgentRun],
+    programs,
+    args,
+    rows: dict,
+    best: dict,
+    latest: pathlib.Path,
+    interval: int,
+    wall_offset: float,
+):
     """One training interval and its evaluation: rows appended, best and latest checkpoints saved.
 
     wall_offset + time.time() is the run's wall time (earlier calls of a resumed run included).
@@ -260,26 +328,46 @@ def _train_and_record(cfg: TrainConfig, agents: list[AgentRun], programs, args, 
     ev = programs.evaluate(states, hp, gen_params, episodes)
     if programs.diagnose is not None:
         m = {**m, **programs.diagnose(states, hp, gen_params)}
-    m, ev, counters = jax.device_get((m, ev, (states.env_steps, states.iteration, states.updates,
-                                               states.nonfinite_iteration)))
+    m, ev, counters = jax.device_get(
+        (m, ev, (states.env_steps, states.iteration, states.updates, states.nonfinite_iteration))
+    )
     env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
     check_finite(agents, bad, programs.env_steps_per_iteration, latest if cfg.checkpoints else None)
     wall = wall_offset + time.time()
     _record_interval(cfg, agents, rows, best, states.params, ev, m, (env_steps, iteration, updates), wall)
     if cfg.checkpoints:
-        io_lib.save_replacing(latest, states, {
-            "intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best, "wall_time": wall})
+        io_lib.save_replacing(
+            latest,
+            states,
+            {"intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best, "wall_time": wall},
+        )
     return states
 
 
-def _record_interval(cfg: TrainConfig, agents: list[AgentRun], rows: dict[str, list[dict]], best: dict,
-                     params, ev, m, counters, wall: float) -> None:
+def _record_interval(
+    cfg: TrainConfig,
+    agents: list[AgentRun],
+    rows: dict[str, list[dict]],
+    best: dict,
+    params,
+    ev,
+    m,
+    counters,
+    wall: float,
+) -> None:
     """One metrics row per agent after an interval (and its best checkpoint, if it improved)."""
     env_steps, iteration, updates = counters
     for i, a in enumerate(agents):
-        row = dict(env_steps=int(env_steps[i]), iteration=int(iteration[i]), updates=int(updates[i]),
-                   wall_time=wall, policy="agent", algo=cfg.algo,
-                   **evaluation_fields(ev, i, cfg.eval_episodes), **_host_scalars(m, i))
+        row = dict(
+            env_steps=int(env_steps[i]),
+            iteration=int(iteration[i]),
+            updates=int(updates[i]),
+            wall_time=wall,
+            policy="agent",
+            algo=cfg.algo,
+            **evaluation_fields(ev, i, cfg.eval_episodes),
+            **_host_scalars(m, i),
+        )
         _append_row(cfg, a, rows, row)
         if cfg.checkpoints:
             _save_if_best(a, row, loop_lib.slice_agent(params, i), best)
@@ -294,8 +382,7 @@ def _initial_state(programs, agents: list[AgentRun], hp, latest: pathlib.Path, r
     if not resumed:
         return programs.init(keys, hp), 0, {a.name: -1.0 for a in agents}, 0.0, None
     states, meta = io_lib.restore(latest, jax.eval_shape(programs.init, keys, hp))
-    rows = {a.name: io_lib.truncate_metrics(a.directory / "metrics.jsonl", int(meta["env_steps"]))
-            for a in agents}
+    rows = {a.name: io_lib.truncate_metrics(a.directory / "metrics.jsonl", int(meta["env_steps"])) for a in agents}
     best = {k: float(v) for k, v in meta["best"].items()}
     return states, int(meta["intervals_done"]), best, float(meta["wall_time"]), rows
 
@@ -310,32 +397,41 @@ def evaluation_fields(ev: dict, i: int, num_reporting: int) -> dict:
     """
     rep_s, sel_s = episodes_lib.split_families(np.asarray(ev["success"])[i], num_reporting)
     rep_l, sel_l = episodes_lib.split_families(np.asarray(ev["length"])[i], num_reporting)
-    fields = dict(success_rate=float(rep_s.mean()), episode_length=float(rep_l.mean()),
-                  reporting_success=rep_s.astype(int).tolist(), reporting_length=rep_l.astype(int).tolist())
+    fields = dict(
+        success_rate=float(rep_s.mean()),
+        episode_length=float(rep_l.mean()),
+        reporting_success=rep_s.astype(int).tolist(),
+        reporting_length=rep_l.astype(int).tolist(),
+    )
     if sel_s.size:
-        fields.update(selection_success_rate=float(sel_s.mean()), selection_episode_length=float(sel_l.mean()),
-                      selection_success=sel_s.astype(int).tolist())
+        fields.update(
+            selection_success_rate=float(sel_s.mean()),
+            selection_episode_length=float(sel_l.mean()),
+            selection_success=sel_s.astype(int).tolist(),
+        )
     return fields
 
 
-def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path,
-                      latest: pathlib.Path) -> bool:
+def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, latest: pathlib.Path) -> bool:
     """Whether the run resumes from `latest`; clear errors for a folder that cannot be used."""
     resumed = cfg.resume and io_lib.checkpoint_exists(latest)
     has_metrics = any((a.directory / "metrics.jsonl").exists() for a in agents)
     if not cfg.resume and (io_lib.checkpoint_exists(latest) or has_metrics):
-        raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or "
-                              "choose another --out")
+        raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or choose another --out")
     if cfg.resume and not resumed and has_metrics:
-        raise FileExistsError(f"--resume: {out_dir} holds metrics but no checkpoints/latest to continue "
-                              "from (a run with checkpoints off, or --algo=base, cannot be resumed)")
+        raise FileExistsError(
+            f"--resume: {out_dir} holds metrics but no checkpoints/latest to continue "
+            "from (a run with checkpoints off, or --algo=base, cannot be resumed)"
+        )
     if resumed:
         identity = config_identity(cfg)
-        saved = io_lib.read_json(out_dir / "config.json").get("identity", {})
+        saved = config_lib.with_current_names(io_lib.read_json(out_dir / "config.json").get("identity", {}))
         if not identity_matches(saved, cfg):
             diff = sorted(k for k in identity if saved.get(k) != identity[k])
-            raise ResumeMismatchError(f"--resume: the run in {out_dir} was made with other settings "
-                                      f"(differs in {diff}); resume with the same flags")
+            raise ResumeMismatchError(
+                f"--resume: the run in {out_dir} was made with other settings "
+                f"(differs in {diff}); resume with the same flags"
+            )
     return resumed
 
 
@@ -353,28 +449,48 @@ def _versions_record(out_dir: pathlib.Path, resumed: bool) -> list[dict[str, str
     changes = provenance.version_changes(earlier[-1], now)
     if not changes:
         return earlier
-    print(f"warning: {out_dir} was started on other package versions or CPU ({', '.join(changes)}); "
-          "from here on its numbers are not bitwise those of an uninterrupted run", file=sys.stderr)
+    print(
+        f"warning: {out_dir} was started on other package versions or CPU ({', '.join(changes)}); "
+        "from here on its numbers are not bitwise those of an uninterrupted run",
+        file=sys.stderr,
+    )
     return earlier + [now]
 
 
-def _write_run_configs(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, policy,
-                       versions: list[dict[str, str]]) -> None:
+def _write_run_configs(
+    cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, policy, versions: list[dict[str, str]]
+) -> None:
     """config.json at the run root (config, identity, agents, generator, devices, package
     versions) and per agent."""
-    io_lib.write_json(out_dir / "config.json", {
-        "config": cfg.to_json(), "identity": config_identity(cfg), "agents": [
-            {"name": a.name, "seed": a.seed, "setting": a.setting, "dir": str(a.directory)}
-            for a in agents],
-        "generator": {"kind": policy.kind, "num_sample_steps": policy.num_sample_steps,
-                      "metadata": getattr(policy, "metadata", {})},
-        "devices": [str(d) for d in jax.devices()], "backend": jax.default_backend(),
-        "versions": versions})
+    io_lib.write_json(
+        out_dir / "config.json",
+        {
+            "config": cfg.to_json(),
+            "identity": config_identity(cfg),
+            "agents": [{"name": a.name, "seed": a.seed, "setting": a.setting, "dir": str(a.directory)} for a in agents],
+            "generator": {
+                "kind": policy.kind,
+                "num_sample_steps": policy.num_sample_steps,
+                "metadata": getattr(policy, "metadata", {}),
+            },
+            "devices": [str(d) for d in jax.devices()],
+            "backend": jax.default_backend(),
+            "versions": versions,
+        },
+    )
     for a in agents:
         if a.directory != out_dir:
-            io_lib.write_json(a.directory / "config.json", {
-                "config": cfg.to_json(), "name": a.name, "seed": a.seed, "hparams": a.hparams,
-                "setting": a.setting, "sweep_root": str(out_dir)})
+            io_lib.write_json(
+                a.directory / "config.json",
+                {
+                    "config": cfg.to_json(),
+                    "name": a.name,
+                    "seed": a.seed,
+                    "hparams": a.hparams,
+                    "setting": a.setting,
+                    "sweep_root": str(out_dir),
+                },
+            )
 
 
 def _write_base_rows(cfg: TrainConfig, agents: list[AgentRun], base_eval, wall: float) -> dict[str, list[dict]]:
@@ -382,8 +498,15 @@ def _write_base_rows(cfg: TrainConfig, agents: list[AgentRun], base_eval, wall: 
     ev = jax.device_get(base_eval)
     rows: dict[str, list[dict]] = {a.name: [] for a in agents}
     for i, a in enumerate(agents):
-        row = dict(env_steps=0, iteration=0, updates=0, wall_time=wall, policy="base", algo=cfg.algo,
-                   **evaluation_fields(ev, i, cfg.eval_episodes))
+        row = dict(
+            env_steps=0,
+            iteration=0,
+            updates=0,
+            wall_time=wall,
+            policy="base",
+            algo=cfg.algo,
+            **evaluation_fields(ev, i, cfg.eval_episodes),
+        )
         _append_row(cfg, a, rows, row)
     return rows
 
@@ -401,8 +524,11 @@ def _save_if_best(a: AgentRun, row: dict, params, best: dict[str, float]) -> Non
     if score is None or score <= best[a.name]:
         return
     best[a.name] = score
-    io_lib.save_replacing(a.directory / "checkpoints" / "best", params, {
-        "env_steps": row["env_steps"], "selection_success_rate": score, "name": a.name})
+    io_lib.save_replacing(
+        a.directory / "checkpoints" / "best",
+        params,
+        {"env_steps": row["env_steps"], "selection_success_rate": score, "name": a.name},
+    )
 
 
 def place_arguments(placement: distributed.Placement | None, states, hp, gen_params, episodes=None):
@@ -414,14 +540,18 @@ def place_arguments(placement: distributed.Placement | None, states, hp, gen_par
     if placement is None:
         placed = loop_lib.commit_to_device((states, hp, gen_params, episodes))
     else:
-        placed = (placement.place_state(states), placement.place_hparams(hp),
-                  placement.place_shared(gen_params),
-                  None if episodes is None else placement.place_shared(episodes))
+        placed = (
+            placement.place_state(states),
+            placement.place_hparams(hp),
+            placement.place_shared(gen_params),
+            None if episodes is None else placement.place_shared(episodes),
+        )
     return placed if episodes is not None else placed[:3]
 
 
-def check_finite(agents: list[AgentRun], nonfinite_iteration, env_steps_per_iteration: int,
-                 checkpoint: pathlib.Path | None) -> None:
+def check_finite(
+    agents: list[AgentRun], nonfinite_iteration, env_steps_per_iteration: int, checkpoint: pathlib.Path | None
+) -> None:
     """Raise NonFiniteLossError naming the first agent whose losses went NaN/inf, and when."""
     for i, a in enumerate(agents):
         it = int(nonfinite_iteration[i])
@@ -429,15 +559,17 @@ def check_finite(agents: list[AgentRun], nonfinite_iteration, env_steps_per_iter
             raise NonFiniteLossError(
                 f"non-finite loss in agent {a.name} at iteration {it} (env steps {it * env_steps_per_iteration}"
                 f"-{(it + 1) * env_steps_per_iteration}); the last finite state is "
-                f"{checkpoint if checkpoint else 'not saved (checkpoints off)'}")
+                f"{checkpoint if checkpoint else 'not saved (checkpoints off)'}"
+            )
 
 
 def _title(cfg: TrainConfig, a: AgentRun) -> str:
     return f"{cfg.algo} on {cfg.env} ({cfg.generator}) {a.name}"
 
 
-def write_sweep_summary(cfg: TrainConfig, agents: list[AgentRun], rows: dict[str, list[dict]],
-                        out_dir: pathlib.Path) -> None:
+def write_sweep_summary(
+    cfg: TrainConfig, agents: list[AgentRun], rows: dict[str, list[dict]], out_dir: pathlib.Path
+) -> None:
     """Aggregate plot (mean +- std over seeds per setting) and summary.json at the sweep root.
 
     summary.json holds the reporting curves (what is reported) and the selection
@@ -450,9 +582,12 @@ def write_sweep_summary(cfg: TrainConfig, agents: list[AgentRun], rows: dict[str
     summary: dict[str, Any] = {}
     for label, runs in groups.items():
         steps, mean, std = report_lib.aggregate(runs)
-        summary[label] = {"env_steps": steps.tolist(), "success_mean": mean.tolist(),
-                          "success_std": std.tolist(),
-                          "final_success": [r[-1]["success_rate"] for r in runs]}
+        summary[label] = {
+            "env_steps": steps.tolist(),
+            "success_mean": mean.tolist(),
+            "success_std": std.tolist(),
+            "final_success": [r[-1]["success_rate"] for r in runs],
+        }
         if all("selection_success_rate" in row for r in runs for row in r):
             _, sel_mean, _ = report_lib.aggregate(runs, key="selection_success_rate")
             summary[label]["selection_success_mean"] = sel_mean.tolist()
