@@ -21,7 +21,7 @@ def use_compile_cache(spec: str) -> pathlib.Path | None:
     An experiment runs many programs of one shape (a method's seeds); from the second on, the
     cache saves the compilation (measured on the 2-core CPU: a Lift program's first evaluation
     took 266 s instead of 428 s). 'auto' leaves a folder already configured (the environment
-    variable JAX_COMPILATION_CACHE_DIR, or the test session's) in place.
+    variable JAX_COMPILATION_CACHE_DIR, or the test run's) in place.
     """
     if spec == "none":
         return None

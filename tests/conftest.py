@@ -6,7 +6,7 @@
   Set DLSRL_TEST_XLA_OPT=default to test at the default level.
   Demonstration collection, which is bound by run time, pins full optimisation itself
   (dlsrl_jax.data.FULL_OPTIMISATION).
-- A persistent compilation cache, fresh for each test session (a temporary folder) unless
+- A persistent compilation cache, fresh for each test run (a temporary folder) unless
   DLSRL_TEST_CACHE names one to keep: identical programs compiled by different test modules
   through different jitted wrappers are compiled once.
 Both are set here, before any test module imports jax.

@@ -411,7 +411,7 @@ def test_compile_cache_choice(tmp_path):
     import jax
 
     configured = jax.config.jax_compilation_cache_dir
-    assert configured  # the test session's (conftest)
+    assert configured  # the test run's (conftest)
     try:
         assert cli.use_compile_cache("none") is None and jax.config.jax_compilation_cache_dir == configured
         assert cli.use_compile_cache("auto") == pathlib.Path(configured)

@@ -112,7 +112,7 @@ def tiny_policy(obs_dim: int = 6, kind: str = "diffusion", seed: int = 0):
 
 @functools.cache
 def shared_env() -> ToyReachEnv:
-    """One env object per test session, so compiled training programs are reused across files."""
+    """One env object per test run (pytest process), so compiled training programs are reused across files."""
     return ToyReachEnv()
 
 
