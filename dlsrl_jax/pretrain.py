@@ -192,6 +192,32 @@ def bf16_round(tree):
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.bfloat16).astype(jnp.float32), tree)
 
 
+def _normalized_pairs(obs: np.ndarray, chunks: np.ndarray):
+    """(normaliser stats, normalised obs, normalised chunks) of the training pairs.
+
+    chunks[:, 0] holds every demonstrated action exactly once (padding repeats one of them), so
+    the action range is fitted on it.
+    """
+    stats = normalizer.fit_normalizer(obs, chunks[:, 0])
+    stats = {k: jnp.asarray(v) for k, v in stats.items()}
+    return (
+        stats,
+        normalizer.normalize_obs(stats, jnp.asarray(obs)),
+        normalizer.normalize_actions(stats, jnp.asarray(chunks)),
+    )
+
+
+def _calls_done(step: int, steps_per_call: int, num_calls: int, total_steps: int) -> int:
+    """Training calls a (resumed) state has done; ValueError if its step is not a whole number of
+    calls of this size within the run."""
+    if step % steps_per_call or step > num_calls * steps_per_call:
+        raise ValueError(
+            f"cannot continue from step {step} in calls of {steps_per_call} "
+            f"steps up to {total_steps}: resume with the --steps-per-call it was saved with"
+        )
+    return step // steps_per_call
+
+
 def train_policy(
     policy: FrozenPolicy,
     obs: np.ndarray,
@@ -219,22 +245,13 @@ def train_policy(
     """
     if recipe.steps < 1:
         raise ValueError(f"steps={recipe.steps} must be >= 1.")
-    # chunks[:, 0] holds every demonstrated action exactly once (padding repeats one of them).
-    stats = normalizer.fit_normalizer(obs, chunks[:, 0])
-    stats = {k: jnp.asarray(v) for k, v in stats.items()}
-    obs_n = normalizer.normalize_obs(stats, jnp.asarray(obs))
-    chunks_n = normalizer.normalize_actions(stats, jnp.asarray(chunks))
+    stats, obs_n, chunks_n = _normalized_pairs(obs, chunks)
     steps_per_call = max(1, min(steps_per_call, recipe.steps))
     num_calls = math.ceil(recipe.steps / steps_per_call)
     init_state, train_many = make_train_fns(policy, recipe, steps_per_call)
     state, losses = start if start is not None else (init_state(key), [])
     losses = [np.asarray(losses, np.float32)] if len(losses) else []
-    done_calls = int(state.step) // steps_per_call
-    if int(state.step) % steps_per_call or int(state.step) > num_calls * steps_per_call:
-        raise ValueError(
-            f"cannot continue from step {int(state.step)} in calls of {steps_per_call} "
-            f"steps up to {recipe.steps}: resume with the --steps-per-call it was saved with"
-        )
+    done_calls = _calls_done(int(state.step), steps_per_call, num_calls, recipe.steps)
 
     def current_policy(s):
         return dataclasses.replace(policy, params={"net": s.ema_params, "normalizer": stats})
@@ -648,20 +665,7 @@ def pretrain_one(
     # and the probed policy nearest the band is kept (the final policy is a candidate too).
     evaluate = episode_evaluator(policy, env_name, recipe.eval_episodes, eval_batch, progress)
 
-    def probe(p: FrozenPolicy, steps_done: int) -> bool:
-        frozen_p = dataclasses.replace(p, params=bf16_round(p.params))
-        result = evaluate(frozen_p.params, recipe.eval_seed + 1)
-        result["steps"] = int(steps_done)
-        run.add(result, frozen_p)
-        tqdm.write(
-            f"[{env_name} {kind}] probe at {steps_done} steps: success "
-            f"{result['success_rate']:.3f} (target band {band})"
-        )
-        out_of_time = 0 < max_train_seconds < run.train_seconds
-        if out_of_time:
-            tqdm.write(f"[{env_name} {kind}] training time limit ({max_train_seconds:.0f} s) reached")
-        return out_of_time or band[0] <= result["success_rate"] <= band[1]
-
+    probe = _prober(f"[{env_name} {kind}]", run, evaluate, recipe.eval_seed + 1, max_train_seconds)
     run.started = time.time()
     trained, losses = train_policy(
         policy,
@@ -679,16 +683,41 @@ def pretrain_one(
     )
     run.stopped = time.time()
     meta = _keep_and_save(trained, losses, recipe, run, probe, evaluate, provenance, out_dir)
+    _print_kept(f"[{env_name} {kind}]", meta, out_dir)
+    return meta
+
+
+def _prober(label: str, run: _Progress, evaluate, probe_seed: int, max_train_seconds: float):
+    """probe(policy, steps done) -> stop?: the EMA policy as stored (bf16) on the probe seed's
+    episodes; stop once its success is in the run's target band or the time limit has passed."""
+
+    def probe(p: FrozenPolicy, steps_done: int) -> bool:
+        frozen_p = dataclasses.replace(p, params=bf16_round(p.params))
+        result = evaluate(frozen_p.params, probe_seed)
+        result["steps"] = int(steps_done)
+        run.add(result, frozen_p)
+        tqdm.write(
+            f"{label} probe at {steps_done} steps: success {result['success_rate']:.3f} (target band {run.band})"
+        )
+        out_of_time = 0 < max_train_seconds < run.train_seconds
+        if out_of_time:
+            tqdm.write(f"{label} training time limit ({max_train_seconds:.0f} s) reached")
+        return out_of_time or run.band[0] <= result["success_rate"] <= run.band[1]
+
+    return probe
+
+
+def _print_kept(label: str, meta: dict, out_dir: pathlib.Path) -> None:
+    """The kept policy's evaluation, training loss and folder, in one line."""
     evaluation = meta["eval"]
     print(
-        f"[{env_name} {kind}] kept the policy after {meta['steps_done']} steps: success "
+        f"{label} kept the policy after {meta['steps_done']} steps: success "
         f"{evaluation['success_rate']:.3f} over "
         f"{evaluation['episodes']} episodes, mean length {evaluation['mean_episode_length']:.1f}"
         f" / {evaluation['max_episode_steps']}; loss {meta['train']['loss_first']:.4f} -> "
         f"{meta['train']['loss_last']:.4f}; saved {out_dir}",
         flush=True,
     )
-    return meta
 
 
 # ----------------------------------------------------------------------------
@@ -716,10 +745,8 @@ def _float_in(lo: float, hi: float):
     return _in_range(float, lo, hi)
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        prog="python -m dlsrl_jax.pretrain", description="Behaviour-clone, evaluate and save the frozen base policies."
-    )
+def _add_task_flags(p: argparse.ArgumentParser) -> None:
+    """Which policies are pretrained, from which data, into which folder."""
     p.add_argument(
         "--env",
         default="lift_mjx",
@@ -747,6 +774,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="tiny CPU budget (8 episodes, 200 steps, 8 eval episodes) to check the "
         "pipeline end to end; the policies are useless",
     )
+
+
+def _add_recipe_flags(p: argparse.ArgumentParser) -> None:
+    """Overrides of the per-task recipe (configs/pretrain.py): data, optimiser and the probes' band."""
     p.add_argument(
         "--episodes", type=_positive_int(1, 100_000), help="number of demonstrations (default: per-task recipe)"
     )
@@ -781,6 +812,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         metavar=("LO", "HI"),
         help="target band of the base policy's success rate (default: per-task recipe)",
     )
+
+
+def _add_run_flags(p: argparse.ArgumentParser) -> None:
+    """Evaluation, checkpoints, resuming and progress."""
     p.add_argument("--eval-episodes", type=_positive_int(1, 100_000), help="seeded evaluation episodes (default 200)")
     p.add_argument(
         "--eval-batch", type=_positive_int(1, 16_384), default=200, help="episodes evaluated in parallel (lower on CPU)"
@@ -818,6 +853,16 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="where that state is kept (default: runs/pretrain_resume/<env>_<generator>; one (env, generator) only)",
     )
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The pretraining CLI's flags, with the errors argparse cannot see itself."""
+    p = argparse.ArgumentParser(
+        prog="python -m dlsrl_jax.pretrain", description="Behaviour-clone, evaluate and save the frozen base policies."
+    )
+    _add_task_flags(p)
+    _add_recipe_flags(p)
+    _add_run_flags(p)
     args = p.parse_args(argv)
     if args.resume_dir is not None and "all" in (args.env, args.generator):
         p.error("--resume-dir names one run's folder: give one --env and one --generator")
