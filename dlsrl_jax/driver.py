@@ -299,8 +299,12 @@ def _evaluate_base(cfg: TrainConfig, agents: list[AgentRun], programs, args, sho
         f"evaluating the frozen base policy: {cfg.eval_episodes} reporting + {cfg.selection_episodes} "
         f"selection episodes x {len(agents)} agents in one batch (the first evaluation compiles)"
     )
-    # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
-    base_eval = jax.block_until_ready(programs.evaluate_base(*args))
+    shown.evaluating(cfg.eval_episodes + cfg.selection_episodes, len(agents), "base policy")
+    try:
+        # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
+        base_eval = jax.block_until_ready(programs.evaluate_base(*args))
+    finally:
+        shown.close_evaluation()
     rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
     shown.phase_done(
         f"base policy: {100 * np.mean([r[0]['success_rate'] for r in rows.values()]):.1f} % reporting success"

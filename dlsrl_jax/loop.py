@@ -128,7 +128,7 @@ def reset_done(env, env_state, key):
     return tree_where(env_state.done > 0, fresh, env_state)
 
 
-def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int) -> dict:
+def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int, progress: bool = False) -> dict:
     """Run every episode of `episodes` to its end under the acting policy `act`: per-episode results.
 
     The evaluation of any acting policy on the protocol's episodes
@@ -141,7 +141,8 @@ def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int
     `env.max_episode_steps`. Pure and jit-able.
 
     Returns dict(success (n,) 1.0 if any executed step succeeded, length (n,)
-    executed control steps).
+    executed control steps). progress: each chunk step reports the episodes ended so far to
+    the host (report_evaluation); it reads the carry only, so no number changes.
     """
     n = episodes.num_episodes
     max_chunks = math.ceil(env.max_episode_steps / horizon)
@@ -159,6 +160,8 @@ def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int
         success = jnp.maximum(success, chunk["success"])
         length = length + chunk["steps"]
         alive = alive * (1.0 - chunk["done"])
+        if progress:
+            jax.debug.callback(report_evaluation, t + 1, jnp.sum(1.0 - alive))
         return env_state, alive, success, length, t + 1
 
     env_state = jax.vmap(env.reset)(episodes.reset_keys)
@@ -202,6 +205,23 @@ def report_progress(iteration) -> None:
 def set_progress_listener(listener) -> None:
     """listener(iterations done) or None; read by the interval programs built with progress on."""
     _PROGRESS_LISTENER[0] = listener
+
+
+# Where an evaluation's progress goes: built with progress on, every chunk step of every
+# agent's evaluation calls `report_evaluation(chunk, episodes ended)` (one agent per call).
+_EVALUATION_LISTENER: list = [None]
+
+
+def report_evaluation(chunk, episodes_ended) -> None:
+    """Host callback of the evaluation program: one agent's episodes ended by chunk `chunk`."""
+    listener = _EVALUATION_LISTENER[0]
+    if listener is not None:
+        listener(int(chunk), int(episodes_ended))
+
+
+def set_evaluation_listener(listener) -> None:
+    """listener(chunk, episodes ended) or None; read by evaluation programs built with progress on."""
+    _EVALUATION_LISTENER[0] = listener
 
 
 def _collector(cfg: TrainConfig, env, policy, algo):
@@ -328,7 +348,7 @@ def _interval_program(cfg: TrainConfig, env, policy, algo, progress_ticks: int =
     return train_interval
 
 
-def _evaluation_programs(env, algo, horizon: int):
+def _evaluation_programs(env, algo, horizon: int, progress: bool = False):
     """evaluate (the agents' own policies) and evaluate_base (the frozen one): one compiled
     program, the `base` flag traced."""
 
@@ -343,7 +363,7 @@ def _evaluation_programs(env, algo, horizon: int):
         def act(obs, keys):
             return algo.eval_act(state, hp, gen_params, obs, keys, base)
 
-        return rollout_episodes(env, act, episodes, horizon)
+        return rollout_episodes(env, act, episodes, horizon, progress)
 
     def evaluate_any(states, hp, gen_params, base, episodes):
         """Every agent on `episodes`: shared ((n, 2) keys) or per agent ((agents, n, 2) keys)."""
@@ -412,7 +432,7 @@ def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Pr
         """Fresh states; gen_params defaults to the policy's (DPPO copies them into its state)."""
         return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
 
-    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon)
+    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon, progress_ticks > 0)
     train_interval = _interval_program(cfg, env, policy, algo, progress_ticks)
     return Programs(
         algorithm=algo,

@@ -37,6 +37,7 @@ class RunProgress:
         self.shown, self.on_steps = shown, on_steps
         self.ticks = PROGRESS_TICKS if (shown or on_steps is not None) else 0
         self.bar = None
+        self._evaluation_bar = None
         self._started, self._cache = time.time(), compile_cache_use()
 
     def say(self, text: str) -> None:
@@ -48,6 +49,29 @@ class RunProgress:
         """A phase line with the time since the last one and the compile cache's use in it."""
         self.say(f"{text} ({time.time() - self._started:.0f} s; {describe_cache_since(self._cache)})")
         self._started, self._cache = time.time(), compile_cache_use()
+
+    def evaluating(self, episodes_per_agent: int, num_agents: int, label: str) -> None:
+        """A bar over the episodes of the evaluation that follows, all agents together, until
+        `close_evaluation`; the evaluation program reports each agent's ended episodes per chunk."""
+        if not self.shown:
+            return
+        bar = tqdm(total=episodes_per_agent * num_agents, unit="episode", dynamic_ncols=True, desc=label)
+        ended: dict[int, list[int]] = {}
+
+        def listen(chunk: int, episodes_ended: int) -> None:
+            counts = ended.setdefault(chunk, [])
+            counts.append(episodes_ended)
+            if len(counts) == num_agents:  # every agent has reported this chunk
+                bar.update(max(0, sum(ended.pop(chunk)) - bar.n))
+
+        self._evaluation_bar = bar
+        loop_lib.set_evaluation_listener(listen)
+
+    def close_evaluation(self) -> None:
+        loop_lib.set_evaluation_listener(None)
+        if self._evaluation_bar is not None:
+            self._evaluation_bar.close()
+            self._evaluation_bar = None
 
     def start_training(self, total: int, done: int, steps_per_iteration: int, label: str) -> None:
         """The bar over `total` env steps per agent, `done` of them already; ticks go to it."""
@@ -71,6 +95,7 @@ class RunProgress:
         self.bar.set_postfix(**postfix)
 
     def close(self) -> None:
+        self.close_evaluation()
         loop_lib.set_progress_listener(None)
         if self.bar is not None:
             self.bar.close()

@@ -110,14 +110,22 @@ def test_same_seed_gives_identical_metrics(first_run, tmp_path):
 
 
 def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, capsys, monkeypatch):
-    """With progress shown, the interval program calls back inside each interval; every metric is the same."""
+    """With progress shown, the interval program calls back inside each interval and the base
+    evaluation after every chunk step; every metric is the same."""
     out, first = first_run
-    ticks = []
+    ticks, ended = [], []
     monkeypatch.setattr(
         loop_lib,
         "set_progress_listener",
         lambda f: loop_lib._PROGRESS_LISTENER.__setitem__(
             0, None if f is None else (lambda it: (ticks.append(it), f(it)))
+        ),
+    )
+    monkeypatch.setattr(
+        loop_lib,
+        "set_evaluation_listener",
+        lambda f: loop_lib._EVALUATION_LISTENER.__setitem__(
+            0, None if f is None else (lambda chunk, n: (ended.append((chunk, n)), f(chunk, n)))
         ),
     )
     shown = driver.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=True)
@@ -126,6 +134,10 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
         INTERVALS * loop_lib.cached_programs(tiny_config(), shared_env(), shared_policy()).iterations_per_interval
     )
     assert sorted(set(ticks)) == list(range(1, iterations + 1))  # 2 iterations per interval: a tick each
+    # the base evaluation's bar: episodes end one chunk step after another, until all have
+    cfg = tiny_config()
+    assert [c for c, _ in ended] == sorted(c for c, _ in ended) and ended[0][0] == 1
+    assert ended[-1][1] == cfg.eval_episodes + cfg.selection_episodes
     err = capsys.readouterr().err
     assert "evaluating the frozen base policy" in err and "the first interval compiles" in err
 
