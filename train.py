@@ -50,7 +50,7 @@ def _layer_default(name: str) -> str:
             else ""
         )
         return f"default: per task ({text}){scaled}"
-    base = getattr(config_lib.TrainConfig, name)
+    base = settings_lib.defaults_of(config_lib.TrainConfig)[name]
     if any(name in preset for preset in presets_lib.PRESETS.values()):
         vals = [
             f"{k}: {'per task' if v == 'task' else v}"
@@ -82,7 +82,7 @@ def flag_help(name: str, s: settings_lib.Setting) -> str:
 
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
-    """One flag per TrainConfig field, derived from its declaration (configs/settings.py)."""
+    """One flag per TrainConfig setting (nested ones by their flat names), derived from its declaration."""
     sections = {title: p.add_argument_group(title) for title in dict.fromkeys(GROUP_TITLES.values()) if title}
     groups = {group: sections[title] if title else p for group, title in GROUP_TITLES.items()}
     kinds = settings_lib.kinds_of(config_lib.TrainConfig)

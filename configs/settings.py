@@ -7,6 +7,12 @@ validation from the allowed range or choices, the command-line flag from the nam
 (train.py), and the tables other modules read (the sweepable floats, the published
 settings, the baselines' settings, the earlier values of saved configs) are views
 over the fields (configs/train.py). So adding a setting is one declaration.
+
+A group of settings may live in its own frozen dataclass, held by a field declared with
+`nested(...)` (TrainConfig.jsrl: JsrlConfig). The views here are flat: each nested setting is
+named `<field>_<name>` (jsrl.stages is `jsrl_stages`), which is its CLI flag's name, the name
+validation errors and overrides use, and its key in saved configs; `nest` and `replace` map flat
+names onto the nested dataclasses, `value_of` and `flatten` read them back.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from collections.abc import Callable
 from typing import Any
 
 _KEY = "setting"  # the metadata key of a field's Setting
+_NESTED = "nested"  # the metadata key of a field holding a settings dataclass (`nested`)
 
 
 class _NoLegacy:
@@ -116,33 +123,95 @@ def setting(
     return dataclasses.field(default=default, metadata={_KEY: meta})
 
 
+def nested(cls) -> Any:
+    """A field holding the settings dataclass `cls` (its default instance): each of its settings is
+    named `<field>_<name>` in the flat views below (jsrl.stages is the setting jsrl_stages), and
+    so on the command line, in validation errors, in overrides and in saved configs."""
+    return dataclasses.field(default=cls(), metadata={_NESTED: cls})
+
+
 @functools.cache
-def settings_of(cls) -> dict[str, Setting]:
-    """name -> Setting of every field of `cls`, in declaration order (every field must have one)."""
+def _leaves(cls) -> dict[str, tuple[type, dataclasses.Field, tuple[str, ...]]]:
+    """flat name -> (the dataclass declaring it, its field, its attribute path) of every setting of
+    `cls`, nested dataclasses walked in declaration order (jsrl_stages -> (JsrlConfig, .., ('jsrl', 'stages')))."""
     out = {}
     for f in dataclasses.fields(cls):
-        if _KEY not in f.metadata:
-            raise TypeError(f"{cls.__name__}.{f.name} is not declared with setting(...)")
-        out[f.name] = f.metadata[_KEY]
+        if _NESTED in f.metadata:
+            for name, (owner, leaf, path) in _leaves(f.metadata[_NESTED]).items():
+                out[f"{f.name}_{name}"] = (owner, leaf, (f.name, *path))
+        elif _KEY in f.metadata:
+            out[f.name] = (cls, f, (f.name,))
+        else:
+            raise TypeError(f"{cls.__name__}.{f.name} is not declared with setting(...) or nested(...)")
     return out
+
+
+def _nested_fields(cls) -> dict[str, type]:
+    """field name -> settings dataclass of the fields of `cls` declared with `nested`."""
+    return {f.name: f.metadata[_NESTED] for f in dataclasses.fields(cls) if _NESTED in f.metadata}
+
+
+@functools.cache
+def settings_of(cls) -> dict[str, Setting]:
+    """flat name -> Setting of every setting of `cls`, in declaration order (every field must have one)."""
+    return {name: leaf.metadata[_KEY] for name, (_, leaf, _) in _leaves(cls).items()}
+
+
+def _kind(hint) -> type:
+    """The value type of an annotation (`str | None` -> str, `tuple[int, ...]` -> tuple)."""
+    if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+    return typing.get_origin(hint) or hint
 
 
 @functools.cache
 def kinds_of(cls) -> dict[str, type]:
-    """name -> the value type of each field, from its annotation (`str | None` -> str)."""
-    hints = typing.get_type_hints(cls)
-    out = {}
-    for f in dataclasses.fields(cls):
-        hint = hints[f.name]
-        if isinstance(hint, types.UnionType) or typing.get_origin(hint) is typing.Union:
-            hint = next(a for a in typing.get_args(hint) if a is not type(None))
-        out[f.name] = typing.get_origin(hint) or hint
-    return out
+    """flat name -> the value type of each setting, from its annotation (`str | None` -> str)."""
+    return {name: _kind(typing.get_type_hints(owner)[leaf.name]) for name, (owner, leaf, _) in _leaves(cls).items()}
 
 
 def defaults_of(cls) -> dict[str, Any]:
-    """name -> the declared default of each field."""
-    return {f.name: f.default for f in dataclasses.fields(cls)}
+    """flat name -> the declared default of each setting."""
+    return {name: leaf.default for name, (_, leaf, _) in _leaves(cls).items()}
+
+
+def value_of(obj, name: str) -> Any:
+    """The value of the setting `name` (a flat name: jsrl_stages reads obj.jsrl.stages)."""
+    for attr in _leaves(type(obj))[name][2]:
+        obj = getattr(obj, attr)
+    return obj
+
+
+def flatten(obj) -> dict[str, Any]:
+    """flat name -> value of every setting of the dataclass instance `obj`, in declaration order."""
+    return {name: value_of(obj, name) for name in _leaves(type(obj))}
+
+
+def nest(cls, values: dict[str, Any]) -> dict[str, Any]:
+    """Constructor keywords of `cls` from flat setting names: jsrl_stages=5 -> jsrl=JsrlConfig(stages=5).
+
+    A nested field given whole (jsrl=JsrlConfig(...)) is the base its flat names change; without
+    one they change its declared default. Other names pass through (the constructor refuses unknown ones).
+    """
+    leaves = _leaves(cls)
+    out: dict[str, Any] = {}
+    inner: dict[str, dict[str, Any]] = {}
+    for name, v in values.items():
+        path = leaves[name][2] if name in leaves else (name,)
+        if len(path) == 1:
+            out[name] = v
+        else:
+            inner.setdefault(path[0], {})[name[len(path[0]) + 1 :]] = v
+    for field, sub in inner.items():
+        sub_cls = _nested_fields(cls)[field]
+        out[field] = dataclasses.replace(out.get(field, sub_cls()), **nest(sub_cls, sub))
+    return out
+
+
+def replace(obj, **values):
+    """dataclasses.replace taking flat setting names: replace(cfg, jsrl_stages=5) changes cfg.jsrl.stages only."""
+    bases = {field: getattr(obj, field) for field in _nested_fields(type(obj))}
+    return dataclasses.replace(obj, **nest(type(obj), {**bases, **values}))
 
 
 def allowed_text(s: Setting) -> str:
@@ -183,7 +252,7 @@ def check_value(name: str, value: Any, kind: type, s: Setting) -> None:
 
 
 def validate_fields(obj) -> None:
-    """Check every field of the dataclass instance `obj` against its declaration."""
+    """Check every setting of the dataclass instance `obj` (nested ones included) against its declaration."""
     kinds = kinds_of(type(obj))
     for name, s in settings_of(type(obj)).items():
-        check_value(name, getattr(obj, name), kinds[name], s)
+        check_value(name, value_of(obj, name), kinds[name], s)

@@ -17,8 +17,11 @@ travel as a pytree argument (dlsrl_jax.algos.hparams.Hparams), so a sweep vmaps 
 `matmul_dtype`, the compute precision of the generator's and the agents' matmuls
 (dlsrl_jax/precision.py, docs/generator.md "Matmul precision").
 
-The JSRL (`jsrl_*`) and DPPO (`dppo_*`) settings are flat fields of their own groups:
-saved config.json files, run identities and the algorithms read them by these names.
+The JSRL and DPPO settings are nested in their own frozen dataclasses (JsrlConfig, DppoConfig),
+read as `cfg.jsrl.stages`, `cfg.dppo.ft_steps`. Everywhere a setting has a name (the CLI flags,
+validation errors, `resolve`'s overrides and the presets, the tables below, saved config.json
+files and run identities) they keep their flat names `jsrl_stages`, `dppo_ft_steps`
+(configs/settings.py `nested`); `settings_lib.replace(cfg, jsrl_stages=5)` changes one of them.
 """
 
 from __future__ import annotations
@@ -69,6 +72,121 @@ def _check_sweep(name: str, grid) -> None:
 def _float(default: float, lo: float, hi: float, help: str, **kw) -> Any:
     """A sweepable float hyperparameter: not compiled in, it travels as dlsrl_jax.algos.hparams.Hparams."""
     return setting(default, range=(lo, hi), help=help, sweepable=True, **kw)
+
+
+@dataclasses.dataclass(frozen=True)
+class JsrlConfig:
+    """JSRL's curriculum (--algo=jsrl; TrainConfig.jsrl): our choices, the paper gives none.
+
+    Static (compiled in), ignored by the other algorithms. Each setting is named jsrl_<field> on the
+    command line, in errors, overrides and saved configs (configs/settings.py `nested`).
+    """
+
+    stages: int = setting(
+        10,
+        range=(1, 1000),
+        group="jsrl",
+        help="JSRL curriculum stages n: the guide's steps h go from h_0 down to 0 in n equal steps",
+    )
+    tolerance: float = setting(
+        0.9,
+        range=(0.0, 1.0),
+        group="jsrl",
+        help="JSRL: a stage ends once the recent training success rate reaches this fraction of the previous stage's",
+    )
+    window: int = setting(
+        100,
+        range=(1, 100_000),
+        group="jsrl",
+        help="JSRL: finished training episodes "
+        "of the current stage that make its recent success rate (a sliding window; a "
+        "stage lasts at least this many)",
+    )
+    start_steps: int = setting(
+        0,
+        range=(0, 1_000_000),
+        group="jsrl",
+        help="JSRL h_0, the guide's steps "
+        "at stage 0; 0 = the guide's mean training episode length over the initial "
+        "iterations (where it acts alone)",
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class DppoConfig:
+    """DPPO's settings (--algo=dppo; TrainConfig.dppo): its robomimic settings (irom-princeton/dppo's configs).
+
+    Static (compiled in), ignored by the other algorithms. Each setting is named dppo_<field> on the
+    command line, in errors, overrides and saved configs (configs/settings.py `nested`).
+    """
+
+    ft_steps: int = setting(
+        10,
+        range=(1, 1000),
+        group="dppo",
+        help="DPPO K': the last K' DDPM denoising steps are fine-tuned, the earlier ones stay the base policy's",
+    )
+    rollout_steps: int = setting(
+        300,
+        range=(1, 1_000_000),
+        group="dppo",
+        help="DPPO: vectorised chunk "
+        "steps per collection round (DPPO's n_steps); the round's num_envs x this "
+        "transitions are its data",
+    )
+    epochs: int = setting(
+        10, range=(1, 1000), group="dppo", help="DPPO: epochs of minibatch (--batch-size) updates per round"
+    )
+    microbatch: int = setting(
+        0,
+        range=(0, 1 << 16),
+        group="dppo",
+        help="DPPO: each minibatch's "
+        "gradients are averaged over chunks of this many transitions (the same "
+        "update, the memory of one chunk); 0 = the whole minibatch in one pass; "
+        "must divide --batch-size",
+    )
+    gae_lambda: float = setting(
+        0.95, range=(0.0, 1.0), group="dppo", help="DPPO: GAE lambda at the env-step (chunk) level"
+    )
+    gamma_denoising: float = setting(
+        0.99,
+        range=(0.0, 1.0),
+        group="dppo",
+        help="DPPO: discount of the "
+        "denoising steps inside one env step (the advantage of step k is "
+        "scaled by this^(K'-1-k))",
+    )
+    clip: float = setting(0.01, range=(0.0, 1.0), group="dppo", help="DPPO: PPO ratio clip of the last denoising step")
+    clip_base: float = setting(
+        0.001,
+        range=(0.0, 1.0),
+        group="dppo",
+        help="DPPO: PPO ratio clip of the "
+        "first fine-tuned denoising step (exponential in between, see "
+        "--dppo-clip-rate)",
+    )
+    clip_rate: float = setting(
+        3.0,
+        range=(0.0, 100.0),
+        group="dppo",
+        help="DPPO: rate of the exponential from --dppo-clip-base to --dppo-clip over the fine-tuned steps",
+    )
+    min_std: float = setting(
+        0.1,
+        range=(1e-6, 10.0),
+        group="dppo",
+        help="DPPO: floor of every denoising step's std, for sampling and for the log-probabilities",
+    )
+    noise_clip: float = setting(
+        3.0, range=(0.1, 100.0), group="dppo", help="DPPO: sampled denoising noise clipped at this many std"
+    )
+    target_kl: float = setting(
+        1.0,
+        range=(0.0, 1e4),
+        group="dppo",
+        help="DPPO: a round's updates stop once a minibatch's approximate KL exceeds this; 0 = never",
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -444,105 +562,9 @@ class TrainConfig:
         help=_PUBLISHED + "chunk transitions over which s(t) then rises linearly to lambda_inj",
     )
     # ---- the baselines (--algo=jsrl, --algo=dppo; ALGO_SETTINGS): static, ignored by the other
-    # algorithms. JSRL's curriculum: our choices (the paper gives none); DPPO's: its robomimic
-    # settings (irom-princeton/dppo's configs).
-    jsrl_stages: int = setting(
-        10,
-        range=(1, 1000),
-        group="jsrl",
-        help="JSRL curriculum stages n: the guide's steps h go from h_0 down to 0 in n equal steps",
-    )
-    jsrl_tolerance: float = setting(
-        0.9,
-        range=(0.0, 1.0),
-        group="jsrl",
-        help="JSRL: a stage ends once the recent training success rate reaches this fraction of the previous stage's",
-    )
-    jsrl_window: int = setting(
-        100,
-        range=(1, 100_000),
-        group="jsrl",
-        help="JSRL: finished training episodes "
-        "of the current stage that make its recent success rate (a sliding window; a "
-        "stage lasts at least this many)",
-    )
-    jsrl_start_steps: int = setting(
-        0,
-        range=(0, 1_000_000),
-        group="jsrl",
-        help="JSRL h_0, the guide's steps "
-        "at stage 0; 0 = the guide's mean training episode length over the initial "
-        "iterations (where it acts alone)",
-    )
-    dppo_ft_steps: int = setting(
-        10,
-        range=(1, 1000),
-        group="dppo",
-        help="DPPO K': the last K' DDPM denoising steps are fine-tuned, the earlier ones stay the base policy's",
-    )
-    dppo_rollout_steps: int = setting(
-        300,
-        range=(1, 1_000_000),
-        group="dppo",
-        help="DPPO: vectorised chunk "
-        "steps per collection round (DPPO's n_steps); the round's num_envs x this "
-        "transitions are its data",
-    )
-    dppo_epochs: int = setting(
-        10, range=(1, 1000), group="dppo", help="DPPO: epochs of minibatch (--batch-size) updates per round"
-    )
-    dppo_microbatch: int = setting(
-        0,
-        range=(0, 1 << 16),
-        group="dppo",
-        help="DPPO: each minibatch's "
-        "gradients are averaged over chunks of this many transitions (the same "
-        "update, the memory of one chunk); 0 = the whole minibatch in one pass; "
-        "must divide --batch-size",
-    )
-    dppo_gae_lambda: float = setting(
-        0.95, range=(0.0, 1.0), group="dppo", help="DPPO: GAE lambda at the env-step (chunk) level"
-    )
-    dppo_gamma_denoising: float = setting(
-        0.99,
-        range=(0.0, 1.0),
-        group="dppo",
-        help="DPPO: discount of the "
-        "denoising steps inside one env step (the advantage of step k is "
-        "scaled by this^(K'-1-k))",
-    )
-    dppo_clip: float = setting(
-        0.01, range=(0.0, 1.0), group="dppo", help="DPPO: PPO ratio clip of the last denoising step"
-    )
-    dppo_clip_base: float = setting(
-        0.001,
-        range=(0.0, 1.0),
-        group="dppo",
-        help="DPPO: PPO ratio clip of the "
-        "first fine-tuned denoising step (exponential in between, see "
-        "--dppo-clip-rate)",
-    )
-    dppo_clip_rate: float = setting(
-        3.0,
-        range=(0.0, 100.0),
-        group="dppo",
-        help="DPPO: rate of the exponential from --dppo-clip-base to --dppo-clip over the fine-tuned steps",
-    )
-    dppo_min_std: float = setting(
-        0.1,
-        range=(1e-6, 10.0),
-        group="dppo",
-        help="DPPO: floor of every denoising step's std, for sampling and for the log-probabilities",
-    )
-    dppo_noise_clip: float = setting(
-        3.0, range=(0.1, 100.0), group="dppo", help="DPPO: sampled denoising noise clipped at this many std"
-    )
-    dppo_target_kl: float = setting(
-        1.0,
-        range=(0.0, 1e4),
-        group="dppo",
-        help="DPPO: a round's updates stop once a minibatch's approximate KL exceeds this; 0 = never",
-    )
+    # algorithms; read as cfg.jsrl.stages, cfg.dppo.ft_steps, named jsrl_stages, dppo_ft_steps.
+    jsrl: JsrlConfig = settings_lib.nested(JsrlConfig)
+    dppo: DppoConfig = settings_lib.nested(DppoConfig)
     # ---- where the run goes and what it grids over ----
     sweep: tuple[tuple[str, tuple[float, ...]], ...] = setting(
         (),
@@ -583,8 +605,8 @@ class TrainConfig:
         return {name: float(getattr(self, name)) for name in FLOAT_HPARAMS}
 
     def to_json(self) -> dict[str, Any]:
-        """config.json's flat dict: one key per field, the sweep as {name: [values]}."""
-        d = dataclasses.asdict(self)
+        """config.json's flat dict: one key per setting (jsrl_stages, ...), the sweep as {name: [values]}."""
+        d = settings_lib.flatten(self)
         d["sweep"] = {name: list(vals) for name, vals in self.sweep}
         return d
 
@@ -594,8 +616,7 @@ class TrainConfig:
         d = with_current_names(d)
         d["sweep"] = tuple((k, tuple(float(x) for x in v)) for k, v in d.get("sweep", {}).items())
         d = {**LEGACY_VALUES, **d}  # a config saved before a setting existed ran its earlier behaviour
-        known = {f.name for f in dataclasses.fields(TrainConfig)}
-        return TrainConfig(**{k: v for k, v in d.items() if k in known})
+        return TrainConfig(**settings_lib.nest(TrainConfig, {k: v for k, v in d.items() if k in SETTINGS}))
 
 
 def parse_inject_blocks(spec: str, num_blocks: int | None = None) -> tuple[int, ...] | None:
@@ -725,19 +746,20 @@ def validate_dppo(cfg: TrainConfig) -> None:
             f"--algo=dppo fine-tunes a diffusion policy through its stochastic DDPM denoising "
             f"steps (DPPO); the {cfg.generator} policy has none: use --generator=diffusion"
         )
-    if cfg.num_envs * cfg.dppo_rollout_steps < cfg.batch_size:
+    dppo = cfg.dppo
+    if cfg.num_envs * dppo.rollout_steps < cfg.batch_size:
         raise ValueError(
             f"batch_size={cfg.batch_size} is more than one DPPO round holds (num_envs x "
-            f"dppo_rollout_steps = {cfg.num_envs * cfg.dppo_rollout_steps}); allowed: at most that"
+            f"dppo_rollout_steps = {cfg.num_envs * dppo.rollout_steps}); allowed: at most that"
         )
-    if cfg.dppo_microbatch and cfg.batch_size % cfg.dppo_microbatch:
+    if dppo.microbatch and cfg.batch_size % dppo.microbatch:
         raise ValueError(
-            f"dppo_microbatch={cfg.dppo_microbatch} must divide batch_size={cfg.batch_size} "
+            f"dppo_microbatch={dppo.microbatch} must divide batch_size={cfg.batch_size} "
             "(equal chunks give the minibatch's mean gradient); allowed: 0 or a divisor"
         )
-    if cfg.dppo_clip_base > cfg.dppo_clip:
+    if dppo.clip_base > dppo.clip:
         raise ValueError(
-            f"dppo_clip_base={cfg.dppo_clip_base} must be <= dppo_clip={cfg.dppo_clip} (the "
+            f"dppo_clip_base={dppo.clip_base} must be <= dppo_clip={dppo.clip} (the "
             "earlier denoising steps get the smaller clip)"
         )
 
@@ -753,6 +775,9 @@ def task_values(task: tasks_lib.TaskDefaults) -> dict[str, Any]:
 
 def resolve(env: str, preset: str = "auto", preset_values: dict | None = None, **overrides) -> TrainConfig:
     """Build a validated TrainConfig: overrides > algorithm preset > preset > task > defaults.
+
+    Every value is named by its setting's flat name (SETTINGS: jsrl_stages, dppo_ft_steps, ...),
+    mapped onto the nested JsrlConfig / DppoConfig here.
 
     The algorithm preset (presets.ALGO_PRESETS, for jsrl and dppo) replaces some of the scale
     preset's values, e.g. DPPO's own batch and env counts.
@@ -772,14 +797,13 @@ def resolve(env: str, preset: str = "auto", preset_values: dict | None = None, *
     algo_preset = presets_lib.ALGO_PRESETS.get(overrides.get("algo") or TrainConfig.algo, {})
     for name, v in {**presets_lib.PRESETS[preset], **(preset_values or {}), **algo_preset.get(preset, {})}.items():
         values[name] = getattr(task, name) if v == "task" else v
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
     for name, v in overrides.items():
-        if name not in known:
-            raise ValueError(f"unknown setting {name!r}; known: {sorted(known)}")
+        if name not in SETTINGS:
+            raise ValueError(f"unknown setting {name!r}; known: {sorted(SETTINGS)}")
         if v is not None:
             values[name] = v
     _scale_adapter_schedule(values, task, overrides)
-    return validate(TrainConfig(**values))
+    return validate(TrainConfig(**settings_lib.nest(TrainConfig, values)))
 
 
 def _scale_adapter_schedule(values: dict[str, Any], task, overrides: dict) -> None:

@@ -26,7 +26,7 @@ def _flags() -> dict[str, object]:
 
 def test_every_field_has_help_allowed_values_and_a_flag():
     flags = _flags()
-    kinds = settings.kinds_of(TrainConfig)
+    kinds, defaults = settings.kinds_of(TrainConfig), settings.defaults_of(TrainConfig)
     for name, s in SETTINGS.items():
         assert s.help.strip(), name
         assert s.range is not None or s.choices is not None or s.check is not None or kinds[name] is bool, name
@@ -35,10 +35,10 @@ def test_every_field_has_help_allowed_values_and_a_flag():
         assert flags[flag].dest == name
         assert s.group in train.GROUP_TITLES, name
         if s.choices is not None:
-            assert getattr(TrainConfig, name) in s.choices, f"{name}'s default is not one of its choices"
+            assert defaults[name] in s.choices, f"{name}'s default is not one of its choices"
         if s.range is not None:
             lo, hi = s.range
-            assert lo <= getattr(TrainConfig, name) <= hi, f"{name}'s default is outside its range"
+            assert lo <= defaults[name] <= hi, f"{name}'s default is outside its range"
 
 
 def test_every_default_is_valid_and_sweepables_are_floats():
@@ -74,6 +74,24 @@ def test_tables_are_views_of_the_declarations():
     assert config_lib.PUBLISHED_SETTINGS["adapter"][1] == ("published", "plain")
 
 
+def test_nested_settings_keep_their_flat_names():
+    """cfg.jsrl.stages / cfg.dppo.ft_steps are the settings jsrl_stages / dppo_ft_steps everywhere else."""
+    assert TrainConfig().jsrl == config_lib.JsrlConfig() and TrainConfig().dppo.ft_steps == 10
+    assert list(SETTINGS).index("jsrl_stages") + 4 == list(SETTINGS).index("dppo_ft_steps")
+    cfg = config_lib.resolve("lift_mjx", "cpu", algo="dppo", dppo_clip=0.2, jsrl_window=7)
+    assert (cfg.dppo.clip, cfg.jsrl.window, cfg.dppo.epochs) == (
+        0.2,
+        7,
+        presets.ALGO_PRESETS["dppo"]["cpu"]["dppo_epochs"],
+    )
+    saved = cfg.to_json()
+    assert saved["dppo_clip"] == 0.2 and "dppo" not in saved and "jsrl" not in saved
+    assert TrainConfig.from_json(saved) == cfg
+    changed = settings.replace(cfg, jsrl_stages=4)
+    assert changed.jsrl == dataclasses.replace(cfg.jsrl, stages=4) and changed.dppo == cfg.dppo
+    assert settings.value_of(changed, "jsrl_stages") == 4
+
+
 @pytest.mark.parametrize(
     "name, value, message",
     [
@@ -94,7 +112,7 @@ def test_tables_are_views_of_the_declarations():
 )
 def test_a_bad_value_names_the_field_and_what_is_allowed(name, value, message):
     with pytest.raises(ValueError) as e:
-        config_lib.validate(dataclasses.replace(TrainConfig(), **{name: value}))
+        config_lib.validate(settings.replace(TrainConfig(), **{name: value}))
     assert message in str(e.value)
 
 
@@ -114,7 +132,7 @@ def test_flags_derived_from_the_declarations_reach_the_config():
             "--out=/tmp/x",
         ]
     )
-    assert (cfg.critic_ensemble, cfg.dppo_clip, cfg.gate_max, cfg.checkpoints, cfg.resume) == (3, 0.2, 0.5, False, True)
+    assert (cfg.critic_ensemble, cfg.dppo.clip, cfg.gate_max, cfg.checkpoints, cfg.resume) == (3, 0.2, 0.5, False, True)
     assert cfg.per_token_features and cfg.sweep == (("tau", (0.01, 0.02)),) and cfg.out == "/tmp/x"
     plain = parse([])
     assert plain.checkpoints and not plain.resume and not plain.per_token_features and plain.out is None

@@ -29,15 +29,14 @@ from dlsrl_jax.algos.hparams import hparams_from_dict, stack_hparams
 from dlsrl_jax.generator import normalizer
 
 FT = 3  # fine-tuned steps K' of the 20 DDPM steps of the toy policy
+DPPO = config_lib.DppoConfig(ft_steps=FT, rollout_steps=2, epochs=2)
 
 
 def dppo_config(**overrides):
     base = dict(
         algo="dppo",
         initial_rollout_iterations=0,
-        dppo_ft_steps=FT,
-        dppo_rollout_steps=2,
-        dppo_epochs=2,
+        dppo=DPPO,
         batch_size=4,
         actor_lr=1e-3,
         critic_lr=1e-3,
@@ -130,7 +129,7 @@ def first_round():
     algo = dppo.make(cfg, shared_env(), policy)
     hp = hparams_from_dict(cfg.float_hparams())
     params, opt, buffer, _ = algo.init(jax.random.PRNGKey(0), hp, policy.params)
-    rows = cfg.dppo_rollout_steps * cfg.num_envs
+    rows = cfg.dppo.rollout_steps * cfg.num_envs
     obs, next_obs = jax.random.uniform(jax.random.PRNGKey(1), (2, rows, 6), minval=-1.0, maxval=1.0)
     ppo, mdp = dppo.ppo_spec(cfg), dppo.denoising_mdp(cfg, policy)
     state = loop_lib.TrainState(
@@ -217,7 +216,7 @@ def test_a_minibatch_split_into_chunks_gets_the_same_update(first_round):
         np.testing.assert_allclose(float(m_whole[k]), float(m_split[k]), rtol=1e-4, atol=1e-6)
     with pytest.raises(ValueError, match="dppo_microbatch=3 must divide batch_size=100.*0 or a divisor"):
         config_lib.resolve("lift_mjx", "cpu", algo="dppo", dppo_microbatch=3)
-    assert config_lib.resolve("lift_mjx", "gpu", algo="dppo").dppo_microbatch == 1500
+    assert config_lib.resolve("lift_mjx", "gpu", algo="dppo").dppo.microbatch == 1500
 
 
 def test_clip_grows_from_base_to_clip_and_advantages_are_discounted_over_denoising_steps():
@@ -289,17 +288,17 @@ def test_dppo_is_for_diffusion_policies_and_checks_its_settings(capsys):
     with pytest.raises(ValueError, match="more than one DPPO round holds"):
         config_lib.resolve("lift_mjx", "cpu", algo="dppo", batch_size=10_000)
     with pytest.raises(ValueError, match="dppo_ft_steps=30.*allowed: 1 .. 20"):
-        dppo.make(dppo_config(dppo_ft_steps=30), shared_env(), shared_policy())
+        dppo.make(dppo_config(dppo=dataclasses.replace(DPPO, ft_steps=30)), shared_env(), shared_policy())
     gpu = config_lib.resolve("lift_mjx", "gpu", algo="dppo")
     cpu = config_lib.resolve("lift_mjx", "cpu", algo="dppo")
-    assert (gpu.num_envs, gpu.dppo_rollout_steps, gpu.batch_size, gpu.dppo_epochs, gpu.actor_lr) == (
+    assert (gpu.num_envs, gpu.dppo.rollout_steps, gpu.batch_size, gpu.dppo.epochs, gpu.actor_lr) == (
         50,
         300,
         7500,
         10,
         1e-5,
     )
-    assert cpu.initial_rollout_iterations == 0 and cpu.num_envs * cpu.dppo_rollout_steps >= cpu.batch_size
+    assert cpu.initial_rollout_iterations == 0 and cpu.num_envs * cpu.dppo.rollout_steps >= cpu.batch_size
     assert gpu.eval_mode == cpu.eval_mode == "mean"
 
 
@@ -312,16 +311,12 @@ def test_learns_on_the_toy_task(tmp_path):
         eval_every=8192,
         eval_episodes=64,
         num_envs=32,
-        dppo_rollout_steps=8,
+        dppo=config_lib.DppoConfig(ft_steps=10, rollout_steps=8, epochs=10, clip=0.2, clip_base=0.1),
         batch_size=64,
-        dppo_epochs=10,
-        dppo_ft_steps=10,
         hidden_width=64,
         hidden_layers=3,
         actor_lr=1e-3,
         critic_lr=1e-3,
-        dppo_clip=0.2,
-        dppo_clip_base=0.1,
         checkpoints=False,
     )
     rows = driver.run_training(cfg, shared_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]

@@ -30,8 +30,11 @@ from dlsrl_jax.algos.hparams import hparams_from_dict, stack_hparams
 H = 4
 
 
+JSRL = config_lib.JsrlConfig(stages=3, window=4)
+
+
 def jsrl_config(**overrides):
-    base = dict(algo="jsrl", jsrl_stages=3, jsrl_window=4, initial_rollout_iterations=2, target_entropy=-28.0)
+    base = dict(algo="jsrl", jsrl=JSRL, initial_rollout_iterations=2, target_entropy=-28.0)
     return tiny_config(**{**base, **overrides})
 
 
@@ -234,17 +237,17 @@ def test_evaluation_runs_the_agent_alone(jsrl_run):
 def test_presets_and_cli_values():
     for preset in ("cpu", "gpu"):
         cfg = config_lib.resolve("lift_mjx", preset, algo="jsrl")
-        assert cfg.target_entropy == -28.0 and cfg.jsrl_stages == presets.ALGO_PRESETS["jsrl"].get(preset, {}).get(
+        assert cfg.target_entropy == -28.0 and cfg.jsrl.stages == presets.ALGO_PRESETS["jsrl"].get(preset, {}).get(
             "jsrl_stages", 10
         )
-    assert config_lib.resolve("lift_mjx", "cpu", algo="jsrl", jsrl_stages=7).jsrl_stages == 7
+    assert config_lib.resolve("lift_mjx", "cpu", algo="jsrl", jsrl_stages=7).jsrl.stages == 7
     # the CLI: the baselines evaluate as their papers (mean) unless --eval-mode says otherwise
     parse = lambda argv: train.config_from_args(train.build_parser().parse_args(argv))  # noqa: E731
     assert parse(["--algo=jsrl", "--preset=cpu"]).eval_mode == "mean"
     assert parse(["--algo=dppo", "--preset=gpu"]).eval_mode == "mean"
     assert parse(["--algo=jsrl", "--preset=cpu", "--eval-mode=sample"]).eval_mode == "sample"
     assert parse(["--preset=cpu"]).eval_mode == "sample"  # DLSRL's default is unchanged
-    assert parse(["--algo=jsrl", "--preset=cpu", "--jsrl-window=3"]).jsrl_window == 3
+    assert parse(["--algo=jsrl", "--preset=cpu", "--jsrl-window=3"]).jsrl.window == 3
     with pytest.raises(ValueError, match="jsrl_tolerance=1.5 is out of range"):
         config_lib.resolve("lift_mjx", "cpu", algo="jsrl", jsrl_tolerance=1.5)
 
@@ -268,7 +271,7 @@ def test_learns_on_the_toy_task(tmp_path):
         actor_lr=1e-3,
         critic_lr=1e-3,
         tau=0.02,
-        jsrl_window=16,
+        jsrl=dataclasses.replace(JSRL, window=16),
         eval_mode="mean",
         checkpoints=False,
     )

@@ -86,7 +86,7 @@ class DppoOptStates:
 
 @dataclasses.dataclass(frozen=True)
 class PPOSpec:
-    """Static settings of DPPO's update (configs/train.py ALGO_SETTINGS)."""
+    """Static settings of DPPO's update (cfg.dppo: configs/train.py DppoConfig, and the batch size)."""
 
     rollout_steps: int  # T chunk steps per round
     epochs: int
@@ -287,17 +287,17 @@ def ppo_update(state, hp, gen_params, key, mdp: mdp_lib.DenoisingMDP, ppo: PPOSp
 
 def ppo_spec(cfg: TrainConfig) -> PPOSpec:
     return PPOSpec(
-        rollout_steps=cfg.dppo_rollout_steps,
-        epochs=cfg.dppo_epochs,
+        rollout_steps=cfg.dppo.rollout_steps,
+        epochs=cfg.dppo.epochs,
         minibatch=cfg.batch_size,
-        gae_lambda=cfg.dppo_gae_lambda,
-        gamma_denoising=cfg.dppo_gamma_denoising,
-        clip=cfg.dppo_clip,
-        clip_base=cfg.dppo_clip_base,
-        clip_rate=cfg.dppo_clip_rate,
-        target_kl=cfg.dppo_target_kl,
+        gae_lambda=cfg.dppo.gae_lambda,
+        gamma_denoising=cfg.dppo.gamma_denoising,
+        clip=cfg.dppo.clip,
+        clip_base=cfg.dppo.clip_base,
+        clip_rate=cfg.dppo.clip_rate,
+        target_kl=cfg.dppo.target_kl,
         actor_delay_updates=cfg.actor_delay_updates,
-        microbatch=cfg.dppo_microbatch,
+        microbatch=cfg.dppo.microbatch,
     )
 
 
@@ -311,9 +311,9 @@ def denoising_mdp(cfg: TrainConfig, policy) -> mdp_lib.DenoisingMDP:
     return mdp_lib.DenoisingMDP(
         net=policy.config.net,
         num_train_steps=policy.config.num_train_steps,
-        ft_steps=cfg.dppo_ft_steps,
-        min_std=cfg.dppo_min_std,
-        noise_clip=cfg.dppo_noise_clip,
+        ft_steps=cfg.dppo.ft_steps,
+        min_std=cfg.dppo.min_std,
+        noise_clip=cfg.dppo.noise_clip,
     )
 
 
@@ -331,7 +331,7 @@ def chain_actions(state, gen_params, mdp, obs, key, floor=None, noiseless_last=F
 
 
 def make(cfg: TrainConfig, env, policy) -> Algorithm:
-    """DPPO fine-tuning `policy` on `env` (settings: cfg.dppo_*, batch_size, actor/critic_lr)."""
+    """DPPO fine-tuning `policy` on `env` (settings: cfg.dppo, batch_size, actor/critic_lr)."""
     del env
     mdp, ppo = denoising_mdp(cfg, policy), ppo_spec(cfg)
     n_envs, initial_rollouts = cfg.num_envs, cfg.initial_rollout_iterations

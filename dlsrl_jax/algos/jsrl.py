@@ -123,13 +123,13 @@ def _evaluation_act(spec, policy, deterministic: bool):
 
 
 def make(cfg: TrainConfig, env, policy) -> Algorithm:
-    """JSRL with `policy` as its guide on `env` (settings: cfg.jsrl_*)."""
+    """JSRL with `policy` as its guide on `env` (settings: cfg.jsrl)."""
     spec = sac_spec(cfg, policy)
     cur_spec = curriculum_lib.CurriculumSpec(
-        stages=cfg.jsrl_stages,
-        tolerance=cfg.jsrl_tolerance,
-        window=cfg.jsrl_window,
-        start_steps=cfg.jsrl_start_steps,
+        stages=cfg.jsrl.stages,
+        tolerance=cfg.jsrl.tolerance,
+        window=cfg.jsrl.window,
+        start_steps=cfg.jsrl.start_steps,
         max_episode_steps=env.max_episode_steps,
     )
     n_envs, horizon = cfg.num_envs, policy.horizon

@@ -35,7 +35,7 @@ from flax import struct
 
 @dataclasses.dataclass(frozen=True)
 class CurriculumSpec:
-    """The static settings of the curriculum (configs/train.py ALGO_SETTINGS)."""
+    """The static settings of the curriculum (cfg.jsrl: configs/train.py JsrlConfig)."""
 
     stages: int  # n
     tolerance: float
