@@ -188,7 +188,9 @@ class RunResult:
     env_steps_per_second: float  # all agents together, training intervals incl. evaluation
 
 
-def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_ticks: int = 0):
+def run_setup(
+    cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_ticks: int = 0, evaluation_progress: bool = False
+):
     """A run's agents, their stacked hparams, its compiled programs and each agent's episodes.
 
     Shared by training and by anything that re-scores a run's agents (benchmarks/analyses/agent_at_init.py),
@@ -196,7 +198,7 @@ def run_setup(cfg: TrainConfig, env, policy, out_dir: pathlib.Path, progress_tic
     """
     agents = enumerate_agents(cfg, out_dir)
     hp = stack_hparams([a.hparams for a in agents])
-    programs = loop_lib.cached_programs(cfg, env, policy, progress_ticks)
+    programs = loop_lib.cached_programs(cfg, env, policy, progress_ticks, evaluation_progress)
     # each agent is scored on its training seed's episodes (paired with other methods' same seed)
     episodes = episodes_lib.agent_episodes(
         cfg.eval_seed, [a.seed for a in agents], cfg.eval_episodes, cfg.selection_episodes
@@ -231,7 +233,7 @@ def run_training(
     """
     out_dir = pathlib.Path(out_dir)
     shown = progress_lib.RunProgress(progress, on_interval)
-    agents, hp, programs, episodes = run_setup(cfg, env, policy, out_dir, shown.ticks)
+    agents, hp, programs, episodes = run_setup(cfg, env, policy, out_dir, shown.ticks, shown.shown)
     n_intervals = 0 if cfg.algo == "base" else cfg.num_intervals(policy.horizon)
     steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
     latest = out_dir / "checkpoints" / "latest"

@@ -387,9 +387,12 @@ def _evaluation_programs(env, algo, horizon: int, progress: bool = False):
     return evaluate, evaluate_base
 
 
-def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Programs:
+def build_programs(
+    cfg: TrainConfig, env, policy, progress_ticks: int = 0, evaluation_progress: bool = False
+) -> Programs:
     """Compile-ready functions for `cfg` on `env` with the frozen `policy` (progress_ticks: see
-    _interval_program)."""
+    _interval_program; evaluation_progress: evaluations report each chunk step, rollout_episodes;
+    only where a bar shows it, since it is a host round-trip per chunk step)."""
     if env.observation_size != policy.obs_dim:
         raise ValueError(f"env observation_size {env.observation_size} != generator obs_dim {policy.obs_dim}")
     if env.action_size != policy.action_dim:
@@ -432,7 +435,7 @@ def build_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Pr
         """Fresh states; gen_params defaults to the policy's (DPPO copies them into its state)."""
         return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
 
-    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon, progress_ticks > 0)
+    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon, evaluation_progress)
     train_interval = _interval_program(cfg, env, policy, algo, progress_ticks)
     return Programs(
         algorithm=algo,
@@ -461,12 +464,14 @@ def program_key(cfg: TrainConfig) -> TrainConfig:
     )
 
 
-def cached_programs(cfg: TrainConfig, env, policy, progress_ticks: int = 0) -> Programs:
-    """build_programs, memoised on (program_key(cfg), env, policy) identity and progress_ticks."""
-    key = (program_key(cfg), id(env), id(policy), progress_ticks)
+def cached_programs(
+    cfg: TrainConfig, env, policy, progress_ticks: int = 0, evaluation_progress: bool = False
+) -> Programs:
+    """build_programs, memoised on (program_key(cfg), env, policy) identity and the progress settings."""
+    key = (program_key(cfg), id(env), id(policy), progress_ticks, evaluation_progress)
     hit = _PROGRAMS.get(key)
     if hit is None or hit[0] is not env or hit[1] is not policy:
-        hit = (env, policy, build_programs(cfg, env, policy, progress_ticks))
+        hit = (env, policy, build_programs(cfg, env, policy, progress_ticks, evaluation_progress))
         _PROGRAMS[key] = hit
     return hit[2]
 
