@@ -20,7 +20,7 @@
 #   within the machine's idle time resumes from the runs' last checkpoints, written at every
 #   evaluation). A tracked DIR (results/<EXP>-<SCALE>) travels with the tree, so a call on a fresh
 #   machine skips the runs an earlier call finished and brought back. Then --report redraws the
-#   tables and figure; returns experiment.log and experiment.tar (metrics.jsonl, config.json,
+#   tables and figure; returns experiment_<i>.log and experiment.tar (metrics.jsonl, config.json,
 #   summaries, tables, figure; no checkpoints: they hold the replay buffers).
 #     EXP     fig4 | fig6 | fig7 | table1 | departures ... (empty with PROFILE set: profile only)
 #     ENVS    comma list of tasks (--env each);  METHODS  comma list (--methods)
@@ -29,6 +29,9 @@
 #     AGENTS  --agents-per-program (default 20 at either scale; fewer agents reach their first
 #             checkpoint sooner, which matters when the machine may be taken back)
 #     PROFILE=<env>  first run MODE=profile on that task (PROFILE_TIMEOUT, default 200 s)
+#     PARALLEL=N  N experiment commands side by side on the card (default 1), each with 0.9 / N of
+#             its memory: the per-run locks give each command the next unfinished run, so
+#             several small programs (cpu scale: latency-bound) share the card; logs experiment_<i>.log
 #   EXP=fig4 ENVS=can_mjx METHODS=base,dlsrl,dsrl AGENTS=5 DIR=results/fig4-gpu bash benchmarks/gpu/call_experiment.sh
 # MODE=profile: benchmarks/profile_update.py --preset=gpu on PROFILE (default can_mjx): the parts'
 #   times, kernel counts and a jax.profiler trace; returns profile.json and trace.tgz.
@@ -108,9 +111,15 @@ run_experiment() {
   ARGS+=(--agents-per-program=${AGENTS:-20})
   mkdir -p gpu_runs "$DIR"
   python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | quiet
-  timeout $T python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment.log 2>&1
-  echo "experiment command exit status $? after $SECONDS s (124: stopped by the ${T} s limit)"
-  quiet < $OUT/experiment.log | tail -n 20
+  local n=${PARALLEL:-1} i
+  for i in $(seq 1 $n); do
+    [ $i -gt 1 ] && sleep 2  # the first takes the first run's lock; each next one takes the next run
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(min(0.75, 0.9 / $n))") \
+      timeout $((T - 2 * (i - 1))) python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment_$i.log 2>&1 &
+  done
+  wait
+  echo "experiment commands ($n side by side) done after $SECONDS s (each stopped by the ${T} s limit at the latest)"
+  for i in $(seq 1 $n); do echo "-- experiment_$i.log"; quiet < $OUT/experiment_$i.log | tail -n $((20 / n + 4)); done
   python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | quiet | tail -n 30
   tar -cf $OUT/experiment.tar --exclude=checkpoints -C "$(dirname "$DIR")" "$(basename "$DIR")"
 }
