@@ -20,7 +20,7 @@
 #   within the machine's idle time resumes from the runs' last checkpoints, written at every
 #   evaluation). A tracked DIR (results/<EXP>-<SCALE>) travels with the tree, so a call on a fresh
 #   machine skips the runs an earlier call finished and brought back. Then --report redraws the
-#   tables and figure; returns experiment_<i>.log and experiment.tar (metrics.jsonl, config.json,
+#   tables and figure; returns experiment_<i>.log, experiment.tar and gpu_util.csv (metrics.jsonl, config.json,
 #   summaries, tables, figure; no checkpoints: they hold the replay buffers).
 #     EXP     fig4 | fig6 | fig7 | table1 | departures ... (empty with PROFILE set: profile only)
 #     ENVS    comma list of tasks (--env each);  METHODS  comma list (--methods)
@@ -89,6 +89,9 @@ MODE=${MODE:-experiment}
 T0=$SECONDS
 say() { echo "== $* ($((SECONDS - T0)) s)"; }
 quiet() { grep -v -i warp; }
+# the card's utilisation every 5 s, so each call says whether the card or the launches bound it
+nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv,noheader -l 5 > $OUT/gpu_util.csv 2>&1 &
+UTIL_PID=$!
 
 run_profile() {
   local env=${PROFILE:-can_mjx}
@@ -114,7 +117,7 @@ run_experiment() {
   local n=${PARALLEL:-1} i
   for i in $(seq 1 $n); do
     [ $i -gt 1 ] && sleep 2  # the first takes the first run's lock; each next one takes the next run
-    XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(min(0.75, 0.9 / $n))") \
+    XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-$(python3 -c "print(min(0.75, 0.9 / $n))")} \
       timeout $((T - 2 * (i - 1))) python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment_$i.log 2>&1 &
   done
   wait
@@ -233,6 +236,7 @@ case $MODE in
   *) echo "unknown MODE=$MODE (experiment profile bench train-bench bf16 pretrain noise at-init train)"; exit 2 ;;
 esac
 STATUS=$?
+kill $UTIL_PID 2>/dev/null
 say done MODE=$MODE
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
 ls -la $OUT
