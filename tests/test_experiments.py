@@ -366,6 +366,9 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     assert cli.main(argv, loaders=TOY) == 0
     printed = capsys.readouterr().out
     assert "dlsrl seed 1: resumed" in printed and "dlsrl seed 0: ran" in printed
+    # without the bar, one line per evaluation (the resumed run's from where it stopped)
+    assert [f"seed 0: {s} of 96 env steps per agent" in printed for s in (32, 64, 96)] == [True] * 3
+    assert "seed 1: 32 of 96" not in printed and "seed 1: 64 of 96" in printed
     firsts: dict[int, set] = {}
     for r in plan:
         assert (r.directory / plan_lib.DONE_FILE).exists()

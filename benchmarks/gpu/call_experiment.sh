@@ -89,14 +89,20 @@ MODE=${MODE:-experiment}
 T0=$SECONDS
 say() { echo "== $* ($((SECONDS - T0)) s)"; }
 quiet() { grep -v -i warp; }
-# the card's utilisation every 5 s, so each call says whether the card or the launches bound it
-nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv,noheader -l 5 > $OUT/gpu_util.csv 2>&1 &
-UTIL_PID=$!
+# The tool kills the command at 600 s, and what is not yet in $OUT is lost: each mode's processes stop
+# by CALL_LIMIT (default 585 s after the call began) less what packing their results needs.
+CALL_LIMIT=${CALL_LIMIT:-585}
+left() { echo $((CALL_LIMIT - SECONDS - $1)); }  # seconds left, keeping $1 in reserve
+cap() { local t=$1 l=$(left $2); echo $((t < l ? t : l)); }  # min(limit $1, seconds left less $2)
+# The card's utilisation every 5 s, so each call says whether the card or the launches bound it.
+# Started from a subshell, so that no mode's `wait` waits for it.
+( nvidia-smi --query-gpu=timestamp,utilization.gpu,memory.used --format=csv,noheader -l 5 \
+  > $OUT/gpu_util.csv 2>&1 & echo $! > /tmp/gpu_util.pid )
 
 run_profile() {
   local env=${PROFILE:-can_mjx}
   say profile $env
-  timeout ${PROFILE_TIMEOUT:-200} python3 benchmarks/profile_update.py --preset=gpu --env=$env \
+  timeout $(cap ${PROFILE_TIMEOUT:-200} 10) python3 benchmarks/profile_update.py --preset=gpu --env=$env \
     ${PROFILE_DTYPE:+--matmul-dtype=$PROFILE_DTYPE} --json=$OUT/profile.json --trace=/tmp/trace 2>&1 \
     | quiet | tail -n 5
   echo "profile exit status $? after $SECONDS s"
@@ -106,7 +112,7 @@ run_profile() {
 run_experiment() {
   [ -n "${PROFILE:-}" ] && run_profile
   [ -z "${EXP:-}" ] && return 0
-  local T=${TRAIN_TIMEOUT:-540} SCALE=${SCALE:-gpu}
+  local SCALE=${SCALE:-gpu}
   local DIR=${DIR:-gpu_runs/$EXP-$SCALE}
   local ARGS=(--scale=$SCALE --out=$DIR --no-progress)
   for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
@@ -114,17 +120,24 @@ run_experiment() {
   ARGS+=(--agents-per-program=${AGENTS:-20})
   mkdir -p gpu_runs "$DIR"
   python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | quiet
-  local n=${PARALLEL:-1} i
+  # the training stops by TRAIN_TIMEOUT or 45 s before CALL_LIMIT (the report and the packing)
+  local T=$(cap ${TRAIN_TIMEOUT:-540} 45) n=${PARALLEL:-1} i pids=()
   for i in $(seq 1 $n); do
     [ $i -gt 1 ] && sleep 2  # the first takes the first run's lock; each next one takes the next run
     XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-$(python3 -c "print(min(0.75, 0.9 / $n))")} \
       timeout $((T - 2 * (i - 1))) python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" > $OUT/experiment_$i.log 2>&1 &
+    pids+=($!)
   done
-  wait
+  wait "${pids[@]}"
   echo "experiment commands ($n side by side) done after $SECONDS s (each stopped by the ${T} s limit at the latest)"
   for i in $(seq 1 $n); do echo "-- experiment_$i.log"; quiet < $OUT/experiment_$i.log | tail -n $((20 / n + 4)); done
-  python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | quiet | tail -n 30
-  tar -cf $OUT/experiment.tar --exclude=checkpoints -C "$(dirname "$DIR")" "$(basename "$DIR")"
+  pack_experiment "$DIR"  # the metrics first, should the report not finish
+  timeout $(left 8) python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | quiet | tail -n 30
+  pack_experiment "$DIR"
+}
+
+pack_experiment() {
+  tar -cf $OUT/experiment.tar --exclude=checkpoints --exclude='*.lock' -C "$(dirname "$1")" "$(basename "$1")"
 }
 
 run_bench() {
@@ -136,7 +149,7 @@ run_bench() {
   say env throughput
   local envs=${ENVS:-lift_mjx,can_mjx,square_mjx}
   for env in ${envs//,/ }; do
-    XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 timeout ${BENCH_TIMEOUT:-450} python3 benchmarks/env_throughput.py \
+    XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 timeout $(cap ${BENCH_TIMEOUT:-450} 10) python3 benchmarks/env_throughput.py \
       --envs=$env --batch-sizes=${BATCHES:-1024,4096,16384} --steps=20 --repeats=2 --classic-steps=50 \
       --out=$OUT/env_throughput_$env.json > $OUT/env_throughput_$env.log 2>&1 &
   done
@@ -147,11 +160,11 @@ run_bench() {
 run_train_bench() {
   local env=${TASK:-can_mjx}
   say train throughput $env agents ${AGENT_COUNTS:-1,8}
-  timeout ${TRAIN_TIMEOUT:-400} python3 benchmarks/train_throughput.py --env=$env --preset=gpu \
+  timeout $(cap ${TRAIN_TIMEOUT:-400} 20) python3 benchmarks/train_throughput.py --env=$env --preset=gpu \
     --agents=${AGENT_COUNTS:-1,8} --eval-every=8000 --intervals=2 --eval-episodes=50 \
     --json=$OUT/train_throughput_$env.json 2>&1 | quiet | tail -8
   say update breakdown
-  timeout ${BREAKDOWN_TIMEOUT:-140} python3 benchmarks/update_breakdown.py --preset=gpu --env=$env \
+  timeout $(cap ${BREAKDOWN_TIMEOUT:-140} 5) python3 benchmarks/update_breakdown.py --preset=gpu --env=$env \
     --json=$OUT/update_breakdown_$env.json 2>&1 | quiet | tail -12
 }
 
@@ -165,7 +178,7 @@ run_bf16() {
   say matmul precision
   timeout 80 python3 benchmarks/matmul_precision.py --json=$OUT/matmul_precision_gpu.json 2>&1 | quiet | tail -12
   say train throughput fp32 / bf16
-  timeout ${TRAIN_TIMEOUT:-300} python3 benchmarks/train_throughput.py --env=$env --preset=gpu --agents=1 \
+  timeout $(cap ${TRAIN_TIMEOUT:-300} 10) python3 benchmarks/train_throughput.py --env=$env --preset=gpu --agents=1 \
     --matmul-dtype=float32,bfloat16 --eval-every=8000 --intervals=2 --eval-episodes=50 \
     --json=$OUT/train_precision_$env.json 2>&1 | quiet | tail -8
 }
@@ -174,7 +187,7 @@ run_pretrain() {
   local envs=${ENVS:-lift_mjx,can_mjx,square_mjx} gens=${GENS:-diffusion,flow}
   for env in ${envs//,/ }; do for gen in ${gens//,/ }; do
     local extra=EXTRA_$gen
-    XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.14} timeout ${PRETRAIN_TIMEOUT:-540} \
+    XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.14} timeout $(cap ${PRETRAIN_TIMEOUT:-540} 20) \
       python3 -m dlsrl_jax.pretrain --env=$env --generator=$gen --out=$OUT/pol \
       --data-dir=/tmp/data_${env}_$gen --save-every=2000 --max-train-seconds=${MAX_TRAIN:-300} \
       --no-progress ${RESUME:+--resume} ${PRETRAIN_ARGS:-} ${!extra:-} > $OUT/pretrain_${env}_$gen.log 2>&1 &
@@ -188,7 +201,7 @@ run_noise() {
   local mem=${XLA_PYTHON_CLIENT_MEM_FRACTION:-0.3}
   for pol in ${POLICIES:-square_mjx:diffusion square_mjx:flow}; do
     local env=${pol%%:*} gen=${pol##*:}
-    XLA_PYTHON_CLIENT_MEM_FRACTION=$mem timeout ${NOISE_TIMEOUT:-540} python3 benchmarks/analyses/noise_sensitivity.py \
+    XLA_PYTHON_CLIENT_MEM_FRACTION=$mem timeout $(cap ${NOISE_TIMEOUT:-540} 10) python3 benchmarks/analyses/noise_sensitivity.py \
       --env=$env --generator=$gen --scales=${SCALES:-0,0.6,0.8,1.0,1.2} ${NOISE:+--noise=$NOISE} \
       --json=$OUT/noise_sensitivity_${env}_$gen.json > $OUT/noise_sensitivity_${env}_$gen.log 2>&1 &
   done
@@ -197,7 +210,7 @@ run_noise() {
 }
 
 run_at_init() {
-  local T=${AT_INIT_TIMEOUT:-540}
+  local T=$(cap ${AT_INIT_TIMEOUT:-540} 20)
   local default=$(for d in results/fig4-cpu_plain/{can_mjx,lift_mjx}/{dsrl,dlsrl}/seeds=*; do
     [ -f $d/agent_at_init.json ] || echo $d; done)
   for d in ${RUNS:-$default}; do
@@ -214,7 +227,7 @@ run_at_init() {
 
 run_train() {
   [ -n "${TRAIN_ARGS:-}" ] || { echo "MODE=train needs TRAIN_ARGS (train.py flags)"; return 2; }
-  local T=${TRAIN_TIMEOUT:-540} DIR=gpu_runs/${NAME:-train}
+  local T=$(cap ${TRAIN_TIMEOUT:-540} 20) DIR=gpu_runs/${NAME:-train}
   mkdir -p gpu_runs
   local RESUME_FLAG=(); [ -d $DIR/checkpoints/latest ] && RESUME_FLAG=(--resume)
   timeout $T python3 train.py $TRAIN_ARGS --out=$DIR --no-progress "${RESUME_FLAG[@]}" > $OUT/train.log 2>&1
@@ -236,7 +249,7 @@ case $MODE in
   *) echo "unknown MODE=$MODE (experiment profile bench train-bench bf16 pretrain noise at-init train)"; exit 2 ;;
 esac
 STATUS=$?
-kill $UTIL_PID 2>/dev/null
+kill $(cat /tmp/gpu_util.pid) 2>/dev/null
 say done MODE=$MODE
 nvidia-smi --query-gpu=name,memory.used,memory.total --format=csv,noheader
 ls -la $OUT

@@ -79,7 +79,8 @@ def expected_seconds(plan: list[PlannedRun], scale: exp_cfg.Scale) -> float | No
 class Progress:
     """One bar over all env steps of the plan; the runs report through `callback`."""
 
-    def __init__(self, plan: list[PlannedRun], enabled: bool):
+    def __init__(self, plan: list[PlannedRun], enabled: bool, log: Callable[[str], None] = print):
+        self.enabled, self.log = enabled, log
         self.total = sum(r.work for r in plan)
         self.initial = self.done = sum(plan_lib.work_done(r) for r in plan)
         self.started = time.time()
@@ -94,6 +95,8 @@ class Progress:
         )
         self._run_steps = 0
         self._run_agents = 1
+        self._run: PlannedRun | None = None
+        self._run_started = time.time()
 
     def _advance(self, steps: int) -> None:
         self.done += steps
@@ -102,14 +105,29 @@ class Progress:
     def start(self, run: PlannedRun) -> None:
         self._run_steps = plan_lib.work_done(run)
         self._run_agents = run.num_agents
+        self._run, self._run_started = run, time.time()
         self.bar.set_postfix_str(run.label)
 
     def callback(self, env_steps_per_agent: int) -> None:
         """driver.run_training's on_interval (at the start, inside and after every interval): the
-        run's agents are at `env_steps_per_agent`."""
+        run's agents are at `env_steps_per_agent`. Without the bar (a log file, a device call), a
+        line at each evaluation's step count instead."""
         steps = env_steps_per_agent * self._run_agents
+        if not self.enabled and steps > self._run_steps and self._at_evaluation(env_steps_per_agent):
+            per_agent = self._run.work // self._run_agents
+            self.log(
+                f"  {self._run.label}: {env_steps_per_agent:,} of {per_agent:,} env steps per agent, "
+                f"{time.time() - self._run_started:.0f} s into this command's part of the run"
+            )
         self._advance(max(0, steps - self._run_steps))
         self._run_steps = max(steps, self._run_steps)
+
+    def _at_evaluation(self, env_steps_per_agent: int) -> bool:
+        intervals = self._run.config.num_intervals(exp_cfg.PLAN_HORIZON) if self._run else 0
+        if not intervals:
+            return False
+        per_interval = self._run.work // self._run_agents // intervals
+        return env_steps_per_agent % per_interval == 0
 
     def finish(self, run: PlannedRun) -> None:
         self._advance(max(0, run.work - self._run_steps))
@@ -159,7 +177,7 @@ def run_plan(
     plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True, log: Callable[[str], None] = print
 ) -> dict[str, str]:
     """Every run of the plan in order; returns run label -> 'skipped' / 'resumed' / 'ran' / 'busy'."""
-    bar = Progress(plan, progress)
+    bar = Progress(plan, progress, log)
     outcome: dict[str, str] = {}
     try:
         for i, run in enumerate(plan):
