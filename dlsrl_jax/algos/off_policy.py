@@ -68,22 +68,25 @@ def replay_updates(
         (params, opt, key), ms = jax.lax.scan(one, (state.params, state.opt, key), jnp.arange(utd, dtype=jnp.int32))
         finite = jnp.all(ms.pop("finite") > 0)
         if distill_after:
-            params, opt, d_losses = distillation_steps(state.buffer, params, opt, hp_update, gen_params, key)
+            params, opt, d_losses = distillation_steps(
+                spec, policy, inject_mask, state.buffer, params, opt, hp_update, gen_params, key
+            )
             ms["distill_loss"] = d_losses
             finite = finite & jnp.all(jnp.isfinite(d_losses))
         return state.replace(params=params, opt=opt), jax.tree.map(jnp.mean, ms), finite, utd
 
-    def distillation_steps(buffer, params, opt, hp, gen_params, key):
-        """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch."""
-
-        def one(carry, _):
-            params, opt, key = carry
-            key, k_batch, k_distill = jax.random.split(key, 3)
-            obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
-            params, opt, d_loss = distill_step(spec, policy, inject_mask, params, opt, hp, gen_params, obs, k_distill)
-            return (params, opt, key), d_loss
-
-        (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)
-        return params, opt, d_losses
-
     return update
+
+
+def distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, params, opt, hp, gen_params, key):
+    """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch."""
+
+    def one(carry, _):
+        params, opt, key = carry
+        key, k_batch, k_distill = jax.random.split(key, 3)
+        obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
+        params, opt, d_loss = distill_step(spec, policy, inject_mask, params, opt, hp, gen_params, obs, k_distill)
+        return (params, opt, key), d_loss
+
+    (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)
+    return params, opt, d_losses
