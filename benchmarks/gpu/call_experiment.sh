@@ -6,6 +6,7 @@
 #
 #   MODE=experiment   (default) one of the paper's experiments, resumable across calls
 #   MODE=profile      one gpu-preset training iteration profiled (also: PROFILE=<env> EXP=)
+#   MODE=xla-flags    that profile once per set of XLA flags (default: with and without CUDA graphs)
 #   MODE=bench        env control steps/s of each task, and generator chunks/s
 #   MODE=train-bench  the fused training loop with 1 and N agents, and one update's parts
 #   MODE=bf16         bf16 block matmuls against fp32: generator, action deviation, loop
@@ -36,6 +37,11 @@
 # MODE=profile: benchmarks/profile_update.py --preset=gpu on PROFILE (default can_mjx): the parts'
 #   times, kernel counts and a jax.profiler trace; returns profile.json and trace.tgz.
 #     PROFILE_TIMEOUT (default 200), PROFILE_DTYPE (float32 | bfloat16; the preset's by default)
+# MODE=xla-flags: benchmarks/profile_update.py --preset=$PRESET (default cpu) on PROFILE (default
+#   lift_mjx) once per XLA_VARIANTS entry, "name=flags" separated by spaces (default: default= and
+#   graphs=, the latter adding while loops and conditionals to XLA's command buffers, so that a loop
+#   runs on the card without a host round trip per iteration); PROFILE_TIMEOUT each (default 200).
+#   Returns profile_<env>_<preset>_<name>.json.
 # MODE=bench: benchmarks/generator_throughput.py (batch GEN_BATCH, default 256; GEN=0 skips it),
 #   alone on the card, then benchmarks/env_throughput.py for each of ENVS (default all three) at
 #   BATCHES (default 1024,4096,16384) beside raw mjx.step, one process per task sharing the card
@@ -107,6 +113,18 @@ run_profile() {
     | quiet | tail -n 5
   echo "profile exit status $? after $SECONDS s"
   [ -d /tmp/trace ] && tar -czf $OUT/trace.tgz -C /tmp trace
+}
+
+run_xla_flags() {
+  # The same profile once per XLA_VARIANTS entry (name=flags, space-separated): what XLA's command
+  # buffers (CUDA graphs) for while loops and conditionals do to the MJX substeps' launch latency.
+  local env=${PROFILE:-lift_mjx} preset=${PRESET:-cpu} v
+  local graphs=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+  for v in ${XLA_VARIANTS:-default= graphs=$graphs}; do
+    say profile $env preset $preset variant ${v%%=*}
+    XLA_FLAGS="$XLA_FLAGS ${v#*=}" timeout $(cap ${PROFILE_TIMEOUT:-200} 10) python3 benchmarks/profile_update.py \
+      --preset=$preset --env=$env --json=$OUT/profile_${env}_${preset}_${v%%=*}.json 2>&1 | quiet | tail -n 12
+  done
 }
 
 run_experiment() {
@@ -239,6 +257,7 @@ run_train() {
 case $MODE in
   experiment) run_experiment ;;
   profile) run_profile ;;
+  xla-flags) run_xla_flags ;;
   bench) run_bench ;;
   train-bench) run_train_bench ;;
   bf16) run_bf16 ;;
@@ -246,7 +265,7 @@ case $MODE in
   noise) run_noise ;;
   at-init) run_at_init ;;
   train) run_train ;;
-  *) echo "unknown MODE=$MODE (experiment profile bench train-bench bf16 pretrain noise at-init train)"; exit 2 ;;
+  *) echo "unknown MODE=$MODE (experiment profile xla-flags bench train-bench bf16 pretrain noise at-init train)"; exit 2 ;;
 esac
 STATUS=$?
 kill $(cat /tmp/gpu_util.pid) 2>/dev/null
