@@ -184,7 +184,7 @@ def part_programs(cfg, policy, env, programs, hp, state):
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="can_mjx", help="task (its shipped diffusion policy is decoded)")
-    p.add_argument("--algo", default="dlsrl", choices=("dlsrl", "dsrl", "dlsrl_rep"))
+    p.add_argument("--algo", default="dlsrl", choices=("dlsrl", "dsrl", "dlsrl_rep"), help="agent profiled")
     p.add_argument("--preset", default="auto", help="cpu, gpu or auto")
     p.add_argument("--matmul-dtype", default=None, help="float32 or bfloat16 (the preset's by default)")
     p.add_argument("--buffer-size", type=int, default=20_000, help="replay rows (random) to sample from")

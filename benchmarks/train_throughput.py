@@ -31,6 +31,7 @@ import jax
 sys.path.insert(0, ".")
 
 from configs import train as config_lib  # noqa: E402
+from configs.tasks import TASKS  # noqa: E402
 
 
 def measure(c, env, policy, n_agents: int, args, with_eval: bool) -> dict:
@@ -91,21 +92,21 @@ def measure(c, env, policy, n_agents: int, args, with_eval: bool) -> dict:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="lift_mjx")
-    p.add_argument("--algo", default="dlsrl")
-    p.add_argument("--generator", default="diffusion")
-    p.add_argument("--preset", default="auto")
+    p.add_argument("--env", default="lift_mjx", choices=sorted(TASKS), help="task")
+    p.add_argument("--algo", default="dlsrl", choices=config_lib.ALGOS, help="algorithm on the loop")
+    p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"), help="base policy's kind")
+    p.add_argument("--preset", default="auto", choices=("auto", "cpu", "gpu"), help="train.py preset")
     p.add_argument("--agents", default="1", help="comma list of vmapped agent counts to measure")
     p.add_argument("--intervals", type=int, default=2, help="timed intervals after the compiling one")
-    p.add_argument("--num-envs", type=int)
-    p.add_argument("--utd", type=int)
-    p.add_argument("--batch-size", type=int)
-    p.add_argument("--hidden-width", type=int)
+    p.add_argument("--num-envs", type=int, help="training envs per agent (the preset's by default)")
+    p.add_argument("--utd", type=int, help="updates per chunk transition (the preset's by default)")
+    p.add_argument("--batch-size", type=int, help="replay minibatch (the preset's by default)")
+    p.add_argument("--hidden-width", type=int, help="MLP width (the preset's by default)")
     p.add_argument("--eval-every", type=int, help="env steps per timed interval")
-    p.add_argument("--eval-episodes", type=int)
-    p.add_argument("--sample-steps", type=int, default=0)
-    p.add_argument("--random-policy", action="store_true")
-    p.add_argument("--skip-eval", action="store_true")
+    p.add_argument("--eval-episodes", type=int, help="reporting episodes per evaluation (the preset's by default)")
+    p.add_argument("--sample-steps", type=int, default=0, help="denoising steps K (0: the policy's own)")
+    p.add_argument("--random-policy", action="store_true", help="an untrained generator instead of the shipped one")
+    p.add_argument("--skip-eval", action="store_true", help="time the training intervals only")
     p.add_argument(
         "--matmul-dtype",
         default="float32",

@@ -113,7 +113,7 @@ def part_programs(spec, policy, hp, params, opt, gen_params, batch, key):
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--env", default="can_mjx", help="task whose shipped policy is decoded")
-    p.add_argument("--algo", default="dlsrl", choices=("dlsrl", "dsrl", "dlsrl_rep"))
+    p.add_argument("--algo", default="dlsrl", choices=("dlsrl", "dsrl", "dlsrl_rep"), help="agent measured")
     p.add_argument("--preset", default="auto", help="cpu, gpu or auto")
     p.add_argument("--batch-size", type=int, help="replay minibatch (preset's by default)")
     p.add_argument("--hidden-width", type=int, help="MLP width (preset's by default)")

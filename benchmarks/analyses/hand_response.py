@@ -125,7 +125,7 @@ def plot(ours: dict, ref: dict, path: str, title: str) -> None:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--env", default="lift_mjx", choices=sorted(TASK_FILE))
+    p.add_argument("--env", default="lift_mjx", choices=sorted(TASK_FILE), help="task whose hand is driven")
     p.add_argument("--osc-kp", type=float, default=None, help="override the hand's kp (per unit inertia)")
     p.add_argument("--osc-kd", type=float, default=None, help="override the hand's kd (per unit inertia)")
     p.add_argument("--out", default=None, help="PNG of the curves (optional)")

@@ -36,7 +36,7 @@ DEFAULT_LAMBDAS = "0.005,0.01,0.03,0.06,0.09"
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. lift_mjx")
-    p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"))
+    p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"), help="base policy's kind")
     p.add_argument(
         "--lambdas",
         default=DEFAULT_LAMBDAS,

@@ -31,7 +31,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[2]))  # the repo
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. lift_mjx")
-    p.add_argument("--generator", required=True, choices=("diffusion", "flow"))
+    p.add_argument("--generator", required=True, choices=("diffusion", "flow"), help="base policy's kind")
     p.add_argument("--scales", default="0,0.6,0.8,1.0,1.2", help="comma-separated noise scales s, each in [0, 10]")
     p.add_argument("--episodes", type=int, default=200, help="episodes per scale (1..5000)")
     p.add_argument("--seed", type=int, default=None, help="episode seed (default: the policy's eval seed)")

@@ -31,7 +31,7 @@ THRESHOLDS = (10.0, 30.0, 100.0, 1000.0)  # rad/s
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--env", required=True, help="task of the shipped policy, e.g. can_mjx")
-    p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"))
+    p.add_argument("--generator", default="diffusion", choices=("diffusion", "flow"), help="base policy's kind")
     p.add_argument("--episodes", type=int, default=200, help="episodes (1..5000)")
     p.add_argument(
         "--batch-size",
