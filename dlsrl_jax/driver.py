@@ -429,6 +429,12 @@ def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib
             f"--resume: {out_dir} holds metrics but no checkpoints/latest to continue "
             "from (a run with checkpoints off, or --algo=base, cannot be resumed)"
         )
+    missing = [f for f in [out_dir / "config.json"] + [a.directory / "metrics.jsonl" for a in agents] if not f.exists()]
+    if resumed and missing:
+        raise FileNotFoundError(
+            f"--resume: {out_dir} holds checkpoints/latest but not {', '.join(map(str, missing))}, so the run's "
+            "earlier evaluations are lost; delete the folder to start again, or restore those files"
+        )
     if resumed:
         identity = config_identity(cfg)
         saved = config_lib.with_current_names(io_lib.read_json(out_dir / "config.json").get("identity", {}))

@@ -197,11 +197,15 @@ def _fake_run(run: plan_lib.PlannedRun, done: bool, identity_of=None):
 def test_resume_logic_skips_finished_runs(tmp_path):
     plan = _plan(tmp_path)
     _fake_run(plan[0], done=True)
+    _fake_run(plan[1], done=False)
     (plan[1].directory / "checkpoints" / "latest").mkdir(parents=True)
+    (plan[1].directory / "metrics.jsonl").write_text("")
     (plan[2].directory / "seed=0").mkdir(parents=True)  # stopped before its first checkpoint
+    (plan[3].directory / "checkpoints" / "latest").mkdir(parents=True)  # a checkpoint whose metrics are gone
     assert [plan_lib.run_status(r) for r in plan[:4]] == ["done", "resume", "fresh", "fresh"]
-    plan_lib.clear_unfinished(plan[2])
-    assert not plan[2].directory.exists()
+    for r in plan[2:4]:
+        plan_lib.clear_unfinished(r)
+        assert not r.directory.exists()
     with pytest.raises(ValueError, match="not cleared"):
         plan_lib.clear_unfinished(plan[1])
     # a finished run of other settings is refused, not silently reused

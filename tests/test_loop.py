@@ -158,6 +158,12 @@ def test_resume_continues_exactly(first_run, tmp_path):
         driver.run_training(
             dataclasses.replace(cfg, resume=True, utd=3), shared_env(), shared_policy(), tmp_path, progress=False
         )
+    # a checkpoint whose metrics are gone is refused, not continued into a run missing its first rows
+    (tmp_path / "metrics.jsonl").unlink()
+    with pytest.raises(FileNotFoundError, match="earlier evaluations are lost"):
+        driver.run_training(
+            dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(), tmp_path, progress=False
+        )
 
 
 def test_state_counters_and_buffer(first_run):

@@ -191,14 +191,25 @@ def run_status(run: PlannedRun) -> str:
                 f"({run.label}); use another --out, or delete that folder to redo it"
             )
         return "done"
-    if io_lib.checkpoint_exists(run.directory / "checkpoints" / "latest"):
-        return "resume"
-    return "fresh"
+    return "resume" if resumable(run) else "fresh"
+
+
+def resumable(run: PlannedRun) -> bool:
+    """A checkpoints/latest with the run's config.json and every agent's metrics.jsonl beside it.
+
+    A checkpoint whose metrics are gone (a copy that kept only the ignored checkpoints, say)
+    would continue into a run with its earlier evaluations missing: it starts again instead.
+    """
+    if not io_lib.checkpoint_exists(run.directory / "checkpoints" / "latest"):
+        return False
+    agents = driver.enumerate_agents(run.config, run.directory)
+    return (run.directory / "config.json").exists() and all((a.directory / "metrics.jsonl").exists() for a in agents)
 
 
 def clear_unfinished(run: PlannedRun) -> None:
-    """Remove what a run that stopped before its first checkpoint left (it cannot be resumed)."""
-    if (run.directory / DONE_FILE).exists() or io_lib.checkpoint_exists(run.directory / "checkpoints" / "latest"):
+    """Remove what a run that cannot be resumed left: one stopped before its first checkpoint,
+    or a checkpoint without its metrics."""
+    if (run.directory / DONE_FILE).exists() or resumable(run):
         raise ValueError(f"{run.directory} holds a finished or resumable run; it is not cleared")
     if run.directory.exists():
         shutil.rmtree(run.directory)
