@@ -137,7 +137,6 @@ run_experiment() {
   [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
   ARGS+=(--agents-per-program=${AGENTS:-20})
   mkdir -p gpu_runs "$DIR"
-  python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --plan 2>&1 | quiet
   # the training stops by TRAIN_TIMEOUT or 45 s before CALL_LIMIT (the report and the packing)
   local T=$(cap ${TRAIN_TIMEOUT:-540} 45) n=${PARALLEL:-1} i pids=()
   for i in $(seq 1 $n); do
@@ -148,7 +147,7 @@ run_experiment() {
   done
   wait "${pids[@]}"
   echo "experiment commands ($n side by side) done after $SECONDS s (each stopped by the ${T} s limit at the latest)"
-  for i in $(seq 1 $n); do echo "-- experiment_$i.log"; quiet < $OUT/experiment_$i.log | tail -n $((20 / n + 4)); done
+  for i in $(seq 1 $n); do echo "-- experiment_$i.log"; quiet < $OUT/experiment_$i.log | tail -n $((30 / n + 4)); done
   pack_experiment "$DIR"  # the metrics first, should the report not finish
   timeout $(left 8) python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | quiet | tail -n 30
   pack_experiment "$DIR"
