@@ -41,7 +41,8 @@
 #   lift_mjx) once per XLA_VARIANTS entry, "name=flags" separated by spaces (default: default= and
 #   graphs=, the latter adding while loops and conditionals to XLA's command buffers, so that a loop
 #   runs on the card without a host round trip per iteration); PROFILE_TIMEOUT each (default 200).
-#   Returns profile_<env>_<preset>_<name>.json.
+#   Returns profile_<env>_<preset>_<name>.json. XLA_BENCH=env: benchmarks/env_throughput.py at
+#   BATCHES (default 12,50) per variant instead (env_throughput_<env>_<name>.json).
 # MODE=bench: benchmarks/generator_throughput.py (batch GEN_BATCH, default 256; GEN=0 skips it),
 #   alone on the card, then benchmarks/env_throughput.py for each of ENVS (default all three) at
 #   BATCHES (default 1024,4096,16384) beside raw mjx.step, one process per task sharing the card
@@ -121,6 +122,13 @@ run_xla_flags() {
   local env=${PROFILE:-lift_mjx} preset=${PRESET:-cpu} v
   local graphs=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
   for v in ${XLA_VARIANTS:-default= graphs=$graphs}; do
+    if [ "${XLA_BENCH:-profile}" = env ]; then  # the env layer alone: control steps/s at BATCHES
+      say env throughput $env batches ${BATCHES:-12,50} variant ${v%%=*}
+      XLA_FLAGS="$XLA_FLAGS ${v#*=}" timeout $(cap ${PROFILE_TIMEOUT:-200} 5) python3 benchmarks/env_throughput.py \
+        --envs=$env --batch-sizes=${BATCHES:-12,50} --steps=20 --repeats=2 --classic-steps=0 \
+        --out=$OUT/env_throughput_${env}_${v%%=*}.json 2>&1 | quiet | tail -n 6
+      continue
+    fi
     say profile $env preset $preset variant ${v%%=*}
     XLA_FLAGS="$XLA_FLAGS ${v#*=}" timeout $(cap ${PROFILE_TIMEOUT:-200} 10) python3 benchmarks/profile_update.py \
       --preset=$preset --env=$env --json=$OUT/profile_${env}_${preset}_${v%%=*}.json 2>&1 | quiet | tail -n 12
