@@ -418,6 +418,13 @@ def evaluation_fields(ev: dict, i: int, num_reporting: int) -> dict:
     return fields
 
 
+def files_missing_for_resume(agents: list[AgentRun], out_dir: pathlib.Path) -> list[pathlib.Path]:
+    """What a run folder with a checkpoint also needs to be continued: its config.json and every
+    agent's metrics.jsonl (without them the continued run would lack its earlier evaluations)."""
+    needed = [out_dir / "config.json"] + [a.directory / "metrics.jsonl" for a in agents]
+    return [f for f in needed if not f.exists()]
+
+
 def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, latest: pathlib.Path) -> bool:
     """Whether the run resumes from `latest`; clear errors for a folder that cannot be used."""
     resumed = cfg.resume and io_lib.checkpoint_exists(latest)
@@ -429,8 +436,8 @@ def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib
             f"--resume: {out_dir} holds metrics but no checkpoints/latest to continue "
             "from (a run with checkpoints off, or --algo=base, cannot be resumed)"
         )
-    missing = [f for f in [out_dir / "config.json"] + [a.directory / "metrics.jsonl" for a in agents] if not f.exists()]
-    if resumed and missing:
+    missing = files_missing_for_resume(agents, out_dir) if resumed else []
+    if missing:
         raise FileNotFoundError(
             f"--resume: {out_dir} holds checkpoints/latest but not {', '.join(map(str, missing))}, so the run's "
             "earlier evaluations are lost; delete the folder to start again, or restore those files"

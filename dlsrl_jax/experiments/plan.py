@@ -202,8 +202,7 @@ def resumable(run: PlannedRun) -> bool:
     """
     if not io_lib.checkpoint_exists(run.directory / "checkpoints" / "latest"):
         return False
-    agents = driver.enumerate_agents(run.config, run.directory)
-    return (run.directory / "config.json").exists() and all((a.directory / "metrics.jsonl").exists() for a in agents)
+    return not driver.files_missing_for_resume(driver.enumerate_agents(run.config, run.directory), run.directory)
 
 
 def clear_unfinished(run: PlannedRun) -> None:

@@ -95,8 +95,9 @@ class Progress:
         )
         self._run_steps = 0
         self._run_agents = 1
-        self._run: PlannedRun | None = None
+        self._run_label = ""
         self._run_started = time.time()
+        self._per_agent = self._per_interval = 0  # the run's env steps per agent, in all and per interval
 
     def _advance(self, steps: int) -> None:
         self.done += steps
@@ -105,7 +106,9 @@ class Progress:
     def start(self, run: PlannedRun) -> None:
         self._run_steps = plan_lib.work_done(run)
         self._run_agents = run.num_agents
-        self._run, self._run_started = run, time.time()
+        self._run_label, self._run_started = run.label, time.time()
+        self._per_agent = run.work // run.num_agents
+        self._per_interval = self._per_agent // max(1, run.config.num_intervals(exp_cfg.PLAN_HORIZON))
         self.bar.set_postfix_str(run.label)
 
     def callback(self, env_steps_per_agent: int) -> None:
@@ -113,21 +116,14 @@ class Progress:
         run's agents are at `env_steps_per_agent`. Without the bar (a log file, a device call), a
         line at each evaluation's step count instead."""
         steps = env_steps_per_agent * self._run_agents
-        if not self.enabled and steps > self._run_steps and self._at_evaluation(env_steps_per_agent):
-            per_agent = self._run.work // self._run_agents
+        at_evaluation = self._per_interval and env_steps_per_agent % self._per_interval == 0
+        if not self.enabled and steps > self._run_steps and at_evaluation:
             self.log(
-                f"  {self._run.label}: {env_steps_per_agent:,} of {per_agent:,} env steps per agent, "
+                f"  {self._run_label}: {env_steps_per_agent:,} of {self._per_agent:,} env steps per agent, "
                 f"{time.time() - self._run_started:.0f} s into this command's part of the run"
             )
         self._advance(max(0, steps - self._run_steps))
         self._run_steps = max(steps, self._run_steps)
-
-    def _at_evaluation(self, env_steps_per_agent: int) -> bool:
-        intervals = self._run.config.num_intervals(exp_cfg.PLAN_HORIZON) if self._run else 0
-        if not intervals:
-            return False
-        per_interval = self._run.work // self._run_agents // intervals
-        return env_steps_per_agent % per_interval == 0
 
     def finish(self, run: PlannedRun) -> None:
         self._advance(max(0, run.work - self._run_steps))
