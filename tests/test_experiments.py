@@ -303,6 +303,21 @@ def test_tables_and_figure_from_synthetic_metrics(tmp_path):
     assert paths["figure"].stat().st_size > 5000
 
 
+def test_table_header_names_the_devices_the_runs_recorded(tmp_path):
+    """A table redrawn on one machine from runs made on another names the runs' machine."""
+    plan = _plan(tmp_path)
+    _write_synthetic(plan[0], {0: 0.4})
+    for r, kind in [(plan[1], "NVIDIA H100 80GB HBM3"), (plan[3], "cpu")]:
+        _write_synthetic(r, {0: 0.4, 96: 0.8})
+        cfg = io_lib.read_json(r.directory / "config.json")
+        cfg.update(backend="gpu" if kind != "cpu" else "cpu", versions=[dict(device_kind=kind, cpu="AMD EPYC", jax="0.11.2")])
+        io_lib.write_json(r.directory / "config.json", cfg)
+    table = outputs.write_outputs(exp_cfg.EXPERIMENTS["fig4"], TINY, plan[:2], tmp_path / "g", eval_seed=0)["table"]
+    assert "Machine: NVIDIA H100 80GB HBM3, jax 0.11.2 gpu;" in table.read_text()
+    both = outputs.write_outputs(exp_cfg.EXPERIMENTS["fig4"], TINY, plan, tmp_path / "b", eval_seed=0)["table"]
+    assert "NVIDIA H100 80GB HBM3, jax 0.11.2 gpu; AMD EPYC CPU, jax 0.11.2 cpu;" in both.read_text()
+
+
 def test_selection_table_of_departures_reads_the_selection_episodes(tmp_path):
     """The choice of a setting reads selection success, which the reporting numbers do not decide."""
     plan = _plan(tmp_path, name="departures", methods=("base", "dlsrl", "dlsrl_tau_0.05"), seeds=1)

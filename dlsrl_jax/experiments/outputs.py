@@ -6,9 +6,7 @@ gives partial tables, marked "running"), so they can be redrawn at any point.
 
 from __future__ import annotations
 
-import os
 import pathlib
-import platform
 
 from configs import experiments as exp_cfg
 from dlsrl_jax import io as io_lib
@@ -41,13 +39,28 @@ def _header(plan: list[PlannedRun], eval_seed: int) -> dict:
     wall = f"{sum(walls) / 3600:.2f} h over {len(walls)} runs" + (
         "" if done else f" ({len(plan) - len(walls)} not finished)"
     )
-    machine = f"{platform.machine()} {os.cpu_count()} cores, {platform.system()}"
+    return {"eval_seed": eval_seed, "machine": _machines(plan), "wall_time": wall}
+
+
+def _machines(plan: list[PlannedRun]) -> str:
+    """The devices the trained runs recorded in their config.json (provenance.record), not the host
+    drawing the report: a table redrawn on a laptop from runs made on a GPU names the GPU."""
+    seen = []
     for r in plan:
         cfg_path = r.directory / "config.json"
-        if cfg_path.exists():
-            machine += f", jax {io_lib.read_json(cfg_path).get('backend', '?')}"
-            break
-    return {"eval_seed": eval_seed, "machine": machine, "wall_time": wall}
+        if not cfg_path.exists():
+            continue
+        cfg = io_lib.read_json(cfg_path)
+        if "backend" not in cfg:
+            continue  # not a trained run's record
+        # runs made before config.json kept their provenance name only the backend
+        for v in cfg.get("versions") or [{}]:
+            kind = v.get("device_kind", "device not recorded")
+            name = f"{v.get('cpu', '?')} CPU" if kind == "cpu" else kind
+            name += f", jax {v.get('jax', '?')} {cfg['backend']}"
+            if name not in seen:
+                seen.append(name)
+    return "; ".join(seen) if seen else "not recorded (no trained run has its config.json yet)"
 
 
 def figure_panels(summary: dict, arms: list[collect.Arm]) -> list[dict]:
