@@ -8,16 +8,17 @@ seeds times the method's sweep grid), so the lambda_inj study of fig7 is one
 compiled program per seed group.
 
 Scales (what departs from the paper is listed in docs/RESULTS.md, "Protocol"):
-  gpu    the paper's budget: the gpu preset (DSRL / DLSRL settings, 50 envs,
-         UTD 30 / 20, 3 x 2048 networks), env steps per task from
-         configs/tasks.py (1M Lift, 2M Can, 3M Square; DLSRL's Can run is about
-         1.9M), 5 seeds, evaluations every 50k env steps on 100 reporting
-         (the paper's 100) + 100 selection episodes.
-  cpu    a few hours of the 2-core CPU per experiment: the cpu preset (4 envs,
-         batch 32, UTD 2, 2 x 256 networks, the prior-KL regulariser, critic
-         warm-up, tau 0.05, lambda_inj 0.005, tanh-bounded f), 80,000 env steps
-         per run (8 % of Lift's, 4 % of Can's paper budget), 3 seeds,
-         evaluations every 20k on 100 reporting + 50 selection episodes.
+  gpu    the paper's budget on the gpu preset: DLSRL's published per-task settings (50 envs,
+         UTD and initial rollouts from configs/tasks.py, 3 x 2048 networks, noise bound 1),
+         env steps per task from configs/tasks.py (DLSRL's Can run is about 1.9M), 5 seeds,
+         evaluations every 50k env steps on 100 reporting (the paper's 100) + 100 selection
+         episodes.
+  cpu    a few hours of the 2-core CPU per experiment: the cpu preset, the authors' settings
+         with only budget departures (4 envs, batch 32, UTD 2, 2 x 256 networks), 80,000 env
+         steps per run (8 % of Lift's, 4 % of Can's paper budget), 3 seeds, evaluations every
+         20k on 100 reporting + 50 selection episodes.
+  gpu_plain, cpu_plain  the presets before they followed the authors' code, as the committed
+         "before" runs were made (configs/presets.py CPU_PLAIN).
   smoke  a few hundred env steps, 1 seed, 4 + 4 episodes: the whole path on a
          real task in minutes (a check, not a result).
 """
