@@ -7,6 +7,10 @@ on random replay rows and the shipped generator:
                 distillation steps (DSRL's schedule), i.e. what `algos.off_policy.replay_updates` runs
   update        one update_step without distillation (TD + actor + alpha + Polyak)
   distill       one distillation step (its decode, Q_act, Q_lat's loss, gradient and Adam step)
+  distillation  an iteration's --distill-steps distillation steps one after another (DSRL's schedule,
+                distill_decode=per_step, the default)
+  distillation_batched  the same steps with their draws, decodes and Q_act targets in one batch
+                (distill_decode=batched)
   decode        one generator decode of a minibatch (K DDIM steps of the Transformer)
   critic        Q_act's TD loss, gradient and Adam step (target given)
   latent_critic Q_lat's distillation loss, gradient and Adam step (decoded actions given)
@@ -14,7 +18,7 @@ on random replay rows and the shipped generator:
   collection    one iteration's acting and env steps: the actor, the decode and H MJX steps of
                 every training env
 
-It also counts the kernels XLA emits for `iteration` and `update` (fusions, custom calls such
+It also counts the kernels XLA emits for `iteration`, `update` and the distillation parts (fusions, custom calls such
 as cuBLAS matmuls, copies: on a GPU each is about one launch) and, with --trace DIR, writes a
 jax.profiler trace of 3 `iteration` calls; `--read-trace DIR` prints the device ops of such a trace
 by time (from its trace.json.gz: kernels per iteration, busy and idle time, the top ops).
@@ -27,6 +31,7 @@ by time (from its trace.json.gz: kernels per iteration, busy and idle time, the 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import re
 import sys
@@ -112,7 +117,7 @@ def setup(cfg, policy):
 
 def part_programs(cfg, policy, env, programs, hp, state):
     from dlsrl_jax import replay as replay_lib
-    from dlsrl_jax.algos import common, dlsrl_family
+    from dlsrl_jax.algos import common, dlsrl_family, off_policy
     from dlsrl_jax.algos.dlsrl import injection as injection_lib
     from dlsrl_jax.algos.dlsrl import latents as latents_lib
     from dlsrl_jax.algos.dlsrl import losses as losses_lib
@@ -139,6 +144,12 @@ def part_programs(cfg, policy, env, programs, hp, state):
 
     def distill(params, opt):
         return update_lib.distill_step(spec, policy, inject, params, opt, hp, gen, batch["obs"], key)[0]
+
+    def distillation(batched):  # an iteration's distill_steps steps (DSRL's schedule), one by one or batched
+        steps_spec = dataclasses.replace(spec, distill_steps_after=cfg.distill_steps, distill_batched=batched)
+        return lambda params, opt: off_policy.distillation_steps(
+            steps_spec, policy, inject, state.buffer, params, opt, hp, gen, key
+        )[0]
 
     def decode(params):
         return injection_lib.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat, inject)
@@ -173,6 +184,8 @@ def part_programs(cfg, policy, env, programs, hp, state):
         "iteration": (jax.jit(iteration), (state,)),
         "update": (jax.jit(update), (params, opt)),
         "distill": (jax.jit(distill), (params, opt)),
+        "distillation": (jax.jit(distillation(False)), (params, opt)),
+        "distillation_batched": (jax.jit(distillation(True)), (params, opt)),
         "decode": (jax.jit(decode), (params,)),
         "critic": (jax.jit(critic), (params, opt)),
         "latent_critic": (jax.jit(latent_critic), (params, opt)),
@@ -218,7 +231,10 @@ def main() -> int:
     env, programs, hp, state = setup(cfg, policy)
     parts = part_programs(cfg, policy, env, programs, hp, state)
     ms = {name: median_ms(fn, fargs, args.repeats) for name, (fn, fargs) in parts.items()}
-    kernels = {name: kernel_counts(*parts[name]) for name in ("iteration", "update", "distill")}
+    kernels = {
+        name: kernel_counts(*parts[name])
+        for name in ("iteration", "update", "distill", "distillation", "distillation_batched")
+    }
     per_iteration = cfg.utd + cfg.distill_steps
     out = dict(
         device=str(jax.devices()[0]),

@@ -464,6 +464,14 @@ class TrainConfig:
         group="published",
         help="distillation steps per vectorised env step with --distill-schedule=after_updates (DSRL: 10)",
     )
+    distill_decode: str = setting(
+        "per_step",
+        choices=("per_step", "batched"),
+        help="with --distill-schedule=after_updates: each distillation step draws, decodes and scores its "
+        "minibatch in its own generator call ('per_step'), or an iteration's steps do so together in one call "
+        "of distill_steps x batch rows before Q_lat's steps ('batched': the same steps and keys, equal up to "
+        "float rounding, fewer kernel launches on a GPU)",
+    )
     distill_pairing: str = setting(
         "paired",
         choices=("paired", "min"),

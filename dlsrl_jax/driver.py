@@ -102,6 +102,7 @@ def setting_label(run: AgentRun) -> str:
 
 IDENTITY_OMITTED_AT_DEFAULT = {
     "matmul_dtype": "float32",
+    "distill_decode": "per_step",
     "td_regulariser": "soft",
     "inj_ramp_updates": 0.0,
     "dppo_microbatch": 0,

@@ -310,7 +310,9 @@ def test_table_header_names_the_devices_the_runs_recorded(tmp_path):
     for r, kind in [(plan[1], "NVIDIA H100 80GB HBM3"), (plan[3], "cpu")]:
         _write_synthetic(r, {0: 0.4, 96: 0.8})
         cfg = io_lib.read_json(r.directory / "config.json")
-        cfg.update(backend="gpu" if kind != "cpu" else "cpu", versions=[dict(device_kind=kind, cpu="AMD EPYC", jax="0.11.2")])
+        cfg.update(
+            backend="gpu" if kind != "cpu" else "cpu", versions=[dict(device_kind=kind, cpu="AMD EPYC", jax="0.11.2")]
+        )
         io_lib.write_json(r.directory / "config.json", cfg)
     table = outputs.write_outputs(exp_cfg.EXPERIMENTS["fig4"], TINY, plan[:2], tmp_path / "g", eval_seed=0)["table"]
     assert "Machine: NVIDIA H100 80GB HBM3, jax 0.11.2 gpu;" in table.read_text()

@@ -258,3 +258,43 @@ def test_old_configs_read_the_earlier_behaviour_and_bad_values_are_clear():
     cpu = config_lib.resolve("lift_mjx", "cpu")
     assert cpu.adapter_warmup == round(10_000 * 240 * 4 / (1501 * 50))
     assert set(presets_lib.CPU_PLAIN) >= set(config_lib.LEGACY_VALUES) - {"latent_critic_input"}
+
+
+def test_batched_distillation_steps_equal_the_steps_one_by_one(policy):
+    """DSRL's schedule, one step after another (the default) or with every step's draws,
+    decodes and targets in one batch (distill_decode=batched): Q_lat's params, optimiser state and
+    losses are those of the steps taken one by one (distill_step)."""
+    from dlsrl_jax import replay as replay_lib
+    from dlsrl_jax.algos.dlsrl.update import distill_step
+    from dlsrl_jax.algos.off_policy import distillation_steps
+
+    obs = jax.random.normal(jax.random.PRNGKey(0), (40, OBS))
+    buffer = replay_lib.add_rows(replay_lib.init_buffer(80, {"obs": obs[0]}), {"obs": obs})
+    for algo, pairing in (("dlsrl", "paired"), ("dsrl", "min")):
+        spec = _spec(policy, algo=algo, distill_pairing=pairing, distill_schedule="after_updates", distill_steps=3)
+        assert spec.distill_steps_after == 3 and not spec.distill_batched
+        hp = _hp()
+        params, opt = init_agent(spec, jax.random.PRNGKey(2), hp)
+        key = jax.random.PRNGKey(5)
+        one_by_one, o1, losses = params, opt, []
+        for _ in range(spec.distill_steps_after):
+            key, k_batch, k_distill = jax.random.split(key, 3)
+            batch_obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
+            one_by_one, o1, loss = distill_step(
+                spec, policy, None, one_by_one, o1, hp, policy.params, batch_obs, k_distill
+            )
+            losses.append(float(loss))
+        stepwise = distillation_steps(spec, policy, None, buffer, params, opt, hp, policy.params, jax.random.PRNGKey(5))
+        for a, b in zip(
+            jax.tree.leaves((one_by_one.q_lat, o1.q_lat)), jax.tree.leaves((stepwise[0].q_lat, stepwise[1].q_lat))
+        ):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)  # eager vs scanned
+        batched_spec = _spec(policy, algo=algo, distill_pairing=pairing, distill_steps=3, distill_decode="batched")
+        assert batched_spec.distill_batched
+        batched, o2, d_losses = distillation_steps(
+            batched_spec, policy, None, buffer, params, opt, hp, policy.params, jax.random.PRNGKey(5)
+        )
+        np.testing.assert_allclose(np.asarray(d_losses), losses, rtol=1e-5)
+        for a, b in zip(jax.tree.leaves((one_by_one.q_lat, o1.q_lat)), jax.tree.leaves((batched.q_lat, o2.q_lat))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+        assert jax.tree.all(jax.tree.map(jnp.array_equal, batched.q_act, params.q_act))

@@ -12,10 +12,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import chex
 import jax
 import jax.numpy as jnp
 
 from dlsrl_jax import replay as replay_lib
+from dlsrl_jax.algos.common import gradient_update
+from dlsrl_jax.algos.dlsrl.injection import generate_actions
+from dlsrl_jax.algos.dlsrl.losses import distillation_latents, distillation_regression, distillation_target
 from dlsrl_jax.algos.dlsrl.spec import AgentSpec
 from dlsrl_jax.algos.dlsrl.update import distill_step, metrics_finite, update_step
 
@@ -79,7 +83,13 @@ def replay_updates(
 
 
 def distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, params, opt, hp, gen_params, key):
-    """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch."""
+    """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch.
+
+    One step after another (distill_step), or with spec.distill_batched the same steps from
+    batched_distillation_steps. Returns (params, optimiser states, the steps' losses).
+    """
+    if spec.distill_batched:
+        return batched_distillation_steps(spec, policy, inject_mask, buffer, params, opt, hp, gen_params, key)
 
     def one(carry, _):
         params, opt, key = carry
@@ -90,3 +100,49 @@ def distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, params, opt
 
     (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)
     return params, opt, d_losses
+
+
+def batched_distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, params, opt, hp, gen_params, key):
+    """distillation_steps with every step's inputs and targets computed first, in one batch.
+
+    The steps' inputs and targets read only the actor, the mapper and Q_act, which these steps
+    leave as they are: so every step's minibatch, draw of (z^, u^), decode and sg[Q_act] are
+    computed first, as one batch of n x B rows (one generator call instead of n), and Q_lat then
+    takes its n gradient steps on them in order. The keys are those of the steps one by one, so
+    the result equals theirs up to float rounding (a matmul over n x B rows may round otherwise).
+    """
+    n, b = spec.distill_steps_after, spec.batch_size
+    k_batch, k_distill = _step_keys(key, n)
+    obs = jax.vmap(lambda k: replay_lib.sample_rows(buffer, k, b)["obs"])(k_batch)
+    lat, f_hat = jax.vmap(lambda o, k: distillation_latents(spec, params, hp, o, k))(obs, k_distill)
+    rows = lambda x: x.reshape((n * b,) + x.shape[2:])  # noqa: E731  (n, B, ...) -> (n B, ...)
+    flat_obs, flat_lat = rows(obs), jax.tree.map(rows, lat)
+    a_hat = generate_actions(spec, policy, gen_params, params.mapper, hp, flat_obs, flat_lat, inject_mask)
+    target = distillation_target(spec, params.q_act, flat_obs, a_hat)
+    target = jnp.moveaxis(target.reshape((target.shape[0], n, b)), 1, 0)  # (n, heads, B)
+    chex.assert_shape(a_hat, (n * b,) + spec.z_shape)
+
+    def one(carry, step):
+        q_lat, q_lat_opt = carry
+        step_obs, step_lat, step_f, step_target = step
+        q_lat, q_lat_opt, (d_loss, _) = gradient_update(
+            lambda p: distillation_regression(spec, p, step_obs, step_lat, step_f, step_target),
+            q_lat,
+            q_lat_opt,
+            hp.critic_lr,
+            has_aux=True,
+        )
+        return (q_lat, q_lat_opt), d_loss
+
+    (q_lat, q_lat_opt), d_losses = jax.lax.scan(one, (params.q_lat, opt.q_lat), (obs, lat, f_hat, target))
+    return params.replace(q_lat=q_lat), opt.replace(q_lat=q_lat_opt), d_losses
+
+
+def _step_keys(key, n: int):
+    """The (k_batch, k_distill) of n steps that each split (key, k_batch, k_distill) from the last key."""
+
+    def one(k, _):
+        k, k_batch, k_distill = jax.random.split(k, 3)
+        return k, (k_batch, k_distill)
+
+    return jax.lax.scan(one, key, None, length=n)[1]

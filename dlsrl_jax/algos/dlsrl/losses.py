@@ -102,23 +102,34 @@ def distillation_latents(
     return lat_hat, f_hat
 
 
+def distillation_target(spec: AgentSpec, q_act_params, obs: jax.Array, a_hat: jax.Array) -> jax.Array:
+    """Eq. 9's regression target sg[Q_act(o, a^)]: (E, B), head i for Q_lat's head i (DSRL,
+    `distill_paired`), or (1, B), the min over Q_act's heads, for every Q_lat head."""
+    q_act = jax.lax.stop_gradient(q_act_values(spec, q_act_params, obs, a_hat))
+    return q_act if spec.distill_paired else jnp.min(q_act, axis=0, keepdims=True)
+
+
+def distillation_regression(
+    spec: AgentSpec, q_lat_params, obs: jax.Array, lat: Latents, f_hat: jax.Array | None, target: jax.Array
+):
+    """(Q_lat(o, z^, f^) - target)^2 summed over Q_lat's heads, mean over the batch; and the mean target."""
+    q = q_lat_values(spec, q_lat_params, obs, lat.z, f_hat)
+    chex.assert_equal_shape([q[: target.shape[0]], target])
+    return jnp.sum(jnp.mean(jnp.square(q - target), axis=1)), jnp.mean(target)
+
+
 def distillation_loss_from(
     spec: AgentSpec, q_lat_params, q_act_params, obs: jax.Array, lat: Latents, f_hat: jax.Array | None, a_hat: jax.Array
 ):
     """(Q_lat(o, z^, f^) - sg[Q_act(o, a^)])^2 (Eq. 9), a^ = G(o, z^, delta^) decoded by the caller.
 
     The target of head i is Q_act's head i (DSRL, `distill_paired`) or the min over Q_act's
-    heads. f_hat is Q_lat's adapter input (distillation_latents). Returns (loss summed over
-    Q_lat heads, mean target).
+    heads (distillation_target). f_hat is Q_lat's adapter input (distillation_latents).
+    Returns (loss summed over Q_lat heads, mean target).
     """
-    if spec.distill_paired:
-        q_act = jax.lax.stop_gradient(q_act_values(spec, q_act_params, obs, a_hat))
-        q = q_lat_values(spec, q_lat_params, obs, lat.z, f_hat)
-        chex.assert_equal_shape([q, q_act])
-        return jnp.sum(jnp.mean(jnp.square(q - q_act), axis=1)), jnp.mean(q_act)
-    target = jax.lax.stop_gradient(jnp.min(q_act_values(spec, q_act_params, obs, a_hat), axis=0))
-    q = q_lat_values(spec, q_lat_params, obs, lat.z, f_hat)
-    return jnp.sum(jnp.mean(jnp.square(q - target[None]), axis=1)), jnp.mean(target)
+    return distillation_regression(
+        spec, q_lat_params, obs, lat, f_hat, distillation_target(spec, q_act_params, obs, a_hat)
+    )
 
 
 def distillation_loss(

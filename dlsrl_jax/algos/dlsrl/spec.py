@@ -45,6 +45,7 @@ class AgentSpec:
     # DSRL's schedule: this many distillation steps, each on a fresh minibatch, after each
     # iteration's critic and actor updates; 0: one per update, on its TD minibatch
     distill_steps_after: int = 0
+    distill_batched: bool = False  # the distill_steps_after steps' decodes in one call (off_policy)
 
     def __post_init__(self):
         precision.check_matmul_dtype(self.matmul_dtype)
@@ -122,6 +123,7 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
         distill_paired=cfg.distill_pairing == "paired",
         log_std_min=float(cfg.log_std_min),
         distill_steps_after=cfg.distill_steps if cfg.distill_schedule == "after_updates" else 0,
+        distill_batched=cfg.distill_decode == "batched",
     )
 
 
