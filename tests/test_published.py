@@ -16,13 +16,16 @@ from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import adapter as adapter_lib
 from dlsrl_jax import obs_range
+from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos import dlsrl_family
 from dlsrl_jax.algos.dlsrl.injection import generate_actions, injection_delta, latent_adapter_input
 from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents, prior_latents
 from dlsrl_jax.algos.dlsrl.losses import distillation_latents, distillation_loss_from, td_target_from
 from dlsrl_jax.algos.dlsrl.networks import init_agent, latent_adapter_dim, q_act_values, q_lat_values
 from dlsrl_jax.algos.dlsrl.spec import spec_from_config
+from dlsrl_jax.algos.dlsrl.update import distill_step
 from dlsrl_jax.algos.hparams import hparams_from_dict
+from dlsrl_jax.algos.off_policy import distillation_steps
 
 B = 6
 OBS = 6
@@ -264,10 +267,6 @@ def test_batched_distillation_steps_equal_the_steps_one_by_one(policy):
     """DSRL's schedule, one step after another (the default) or with every step's draws,
     decodes and targets in one batch (distill_decode=batched): Q_lat's params, optimiser state and
     losses are those of the steps taken one by one (distill_step)."""
-    from dlsrl_jax import replay as replay_lib
-    from dlsrl_jax.algos.dlsrl.update import distill_step
-    from dlsrl_jax.algos.off_policy import distillation_steps
-
     obs = jax.random.normal(jax.random.PRNGKey(0), (40, OBS))
     buffer = replay_lib.add_rows(replay_lib.init_buffer(80, {"obs": obs[0]}), {"obs": obs})
     for algo, pairing in (("dlsrl", "paired"), ("dsrl", "min")):

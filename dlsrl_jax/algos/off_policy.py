@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import chex
 import jax
 import jax.numpy as jnp
 
@@ -91,14 +90,14 @@ def distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, params, opt
     if spec.distill_batched:
         return batched_distillation_steps(spec, policy, inject_mask, buffer, params, opt, hp, gen_params, key)
 
-    def one(carry, _):
-        params, opt, key = carry
-        key, k_batch, k_distill = jax.random.split(key, 3)
+    def one(carry, keys):
+        params, opt = carry
+        k_batch, k_distill = keys
         obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
         params, opt, d_loss = distill_step(spec, policy, inject_mask, params, opt, hp, gen_params, obs, k_distill)
-        return (params, opt, key), d_loss
+        return (params, opt), d_loss
 
-    (params, opt, _), d_losses = jax.lax.scan(one, (params, opt, key), None, length=spec.distill_steps_after)
+    (params, opt), d_losses = jax.lax.scan(one, (params, opt), _step_keys(key, spec.distill_steps_after))
     return params, opt, d_losses
 
 
@@ -120,7 +119,6 @@ def batched_distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, par
     a_hat = generate_actions(spec, policy, gen_params, params.mapper, hp, flat_obs, flat_lat, inject_mask)
     target = distillation_target(spec, params.q_act, flat_obs, a_hat)
     target = jnp.moveaxis(target.reshape((target.shape[0], n, b)), 1, 0)  # (n, heads, B)
-    chex.assert_shape(a_hat, (n * b,) + spec.z_shape)
 
     def one(carry, step):
         q_lat, q_lat_opt = carry

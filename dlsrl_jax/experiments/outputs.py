@@ -53,7 +53,7 @@ def _machines(plan: list[PlannedRun]) -> str:
         cfg = io_lib.read_json(cfg_path)
         if "backend" not in cfg:
             continue  # not a trained run's record
-        # runs made before config.json kept their provenance name only the backend
+        # a run saved before config.json recorded `versions` names only its backend
         for v in cfg.get("versions") or [{}]:
             kind = v.get("device_kind", "device not recorded")
             name = f"{v.get('cpu', '?')} CPU" if kind == "cpu" else kind
