@@ -4,6 +4,11 @@ Every setting that now follows the authors' code keeps its earlier behaviour as 
 (configs/presets.py CPU_PLAIN, the experiments' cpu_plain scale). These tests run that
 configuration in a fresh process at XLA's default compile level (as runs are made, not as the
 test suite compiles) and compare every metric of every evaluation row.
+
+Bit for bit holds only on one instruction set: XLA:CPU compiles for the host, and a contact-rich
+rollout carries the last-bit differences of AVX-512 against AVX2 code into whole episodes. So the
+reference rows are kept per host CPU's vectorising features, and a host with features no row set
+was made on skips, saying so.
 """
 
 from __future__ import annotations
@@ -15,6 +20,8 @@ import subprocess
 import sys
 
 import pytest
+
+from dlsrl_jax import provenance
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -40,16 +47,36 @@ def _assert_same(expected: list[dict], got: list[dict]) -> None:
         assert not differ, f"row at {want['env_steps']} env steps differs: {differ}"
 
 
+def _this_cpu_or_skip(made_on: str, what: str) -> None:
+    features = provenance.host_cpu()["cpu_features"]
+    if features != made_on:
+        pytest.skip(f"{what} was made on a CPU with features '{made_on}'; this host has '{features}'")
+
+
+def _legacy_rows(algo: str) -> list[dict]:
+    data = json.loads((ROOT / "tests" / "data" / "legacy_plain_rows.json").read_text())["by_cpu_features"]
+    features = provenance.host_cpu()["cpu_features"]
+    if features not in data:
+        pytest.skip(
+            f"no rows of the earlier code for a CPU with features '{features}' (rows exist for {sorted(data)}); "
+            "make them with tests/legacy_rows.py's earlier mode"
+        )
+    return data[features][algo]
+
+
 @pytest.mark.parametrize("algo", ["dlsrl", pytest.param("dsrl", marks=pytest.mark.slow)])
 def test_plain_settings_reproduce_the_earlier_codes_rows(tmp_path, algo):
-    """tests/data/legacy_plain_rows.json: the same config run by the code before the change."""
-    expected = json.loads((ROOT / "tests" / "data" / "legacy_plain_rows.json").read_text())[algo]
+    """tests/data/legacy_plain_rows.json: the same config run by the code before the change, on this CPU's kind."""
+    expected = _legacy_rows(algo)
     _assert_same(expected, _rows("tiny", algo, str(tmp_path / "run")))
 
 
 @pytest.mark.slow  # 20k env steps of Lift: about 15 minutes on the 2-core CPU
 def test_the_committed_departures_run_regenerates(tmp_path):
-    committed = ROOT / "results" / "departures_plain-cpu_plain" / "lift_mjx" / "dlsrl" / "seeds=0-0" / "metrics.jsonl"
+    folder = ROOT / "results" / "departures_plain-cpu_plain" / "lift_mjx" / "dlsrl" / "seeds=0-0"
+    made_on = json.loads((folder / "config.json").read_text())["versions"][0]["cpu_features"]
+    _this_cpu_or_skip(made_on, "the committed run")
+    committed = folder / "metrics.jsonl"
     expected = [json.loads(line) for line in committed.read_text().splitlines()][:2]
     for row in expected:
         row.pop("wall_time")
