@@ -53,9 +53,8 @@ def _earlier(algo: str, out: str) -> list[dict]:
     count had its earlier name."""
     from dlsrl_jax import sweep
 
-    earlier = {**TINY, "initial_random_iterations": TINY["initial_rollout_iterations"]}
-    del earlier["initial_rollout_iterations"]
-    cfg = config_lib.resolve("lift_mjx", "cpu", **{**earlier, "algo": algo})
+    earlier = {"initial_random_iterations" if k == "initial_rollout_iterations" else k: v for k, v in TINY.items()}
+    cfg = config_lib.resolve("lift_mjx", "cpu", **earlier, algo=algo)
     result = sweep.run_training(cfg, envs.make(cfg.env), sweep.load_base_policy(cfg), out, progress=False)
     return result.rows[result.agents[0].name]
 

@@ -47,20 +47,19 @@ def _assert_same(expected: list[dict], got: list[dict]) -> None:
         assert not differ, f"row at {want['env_steps']} env steps differs: {differ}"
 
 
-def _this_cpu_or_skip(made_on: str, what: str) -> None:
+def _skip_unless_made_on_this_cpu(made_on: list[str], what: str) -> str:
+    """This host's CPU features, or a skip when `what` was made on none like it."""
     features = provenance.host_cpu()["cpu_features"]
-    if features != made_on:
-        pytest.skip(f"{what} was made on a CPU with features '{made_on}'; this host has '{features}'")
+    if features not in made_on:
+        pytest.skip(f"{what} exist for CPUs with features {made_on}; this host has '{features}'")
+    return features
 
 
 def _legacy_rows(algo: str) -> list[dict]:
     data = json.loads((ROOT / "tests" / "data" / "legacy_plain_rows.json").read_text())["by_cpu_features"]
-    features = provenance.host_cpu()["cpu_features"]
-    if features not in data:
-        pytest.skip(
-            f"no rows of the earlier code for a CPU with features '{features}' (rows exist for {sorted(data)}); "
-            "make them with tests/legacy_rows.py's earlier mode"
-        )
+    features = _skip_unless_made_on_this_cpu(
+        sorted(data), "rows of the earlier code (tests/legacy_rows.py's earlier mode makes more)"
+    )
     return data[features][algo]
 
 
@@ -75,7 +74,7 @@ def test_plain_settings_reproduce_the_earlier_codes_rows(tmp_path, algo):
 def test_the_committed_departures_run_regenerates(tmp_path):
     folder = ROOT / "results" / "departures_plain-cpu_plain" / "lift_mjx" / "dlsrl" / "seeds=0-0"
     made_on = json.loads((folder / "config.json").read_text())["versions"][0]["cpu_features"]
-    _this_cpu_or_skip(made_on, "the committed run")
+    _skip_unless_made_on_this_cpu([made_on], "the committed run's rows")
     committed = folder / "metrics.jsonl"
     expected = [json.loads(line) for line in committed.read_text().splitlines()][:2]
     for row in expected:
