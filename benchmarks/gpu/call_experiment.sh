@@ -22,7 +22,9 @@
 #   evaluation). A tracked DIR (results/<EXP>-<SCALE>) travels with the tree, so a call on a fresh
 #   machine skips the runs an earlier call finished and brought back. Then --report redraws the
 #   tables and figure; returns experiment_<i>.log, experiment.tar and gpu_util.csv (metrics.jsonl, config.json,
-#   summaries, tables, figure; no checkpoints: they hold the replay buffers).
+#   summaries, tables, figure; no checkpoints: they hold the replay buffers, about 146 MB per
+#   gpu-scale Can agent, over the 64 MiB a call carries, so on a fresh machine an unfinished run
+#   restarts from step 0).
 #     EXP     fig4 | fig6 | fig7 | table1 | departures ... (empty with PROFILE set: profile only)
 #     ENVS    comma list of tasks (--env each);  METHODS  comma list (--methods)
 #     SCALE   gpu (default) or cpu: the cpu scale's runs, episodes and budget on the card, so the
