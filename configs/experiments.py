@@ -8,11 +8,12 @@ seeds times the method's sweep grid), so the lambda_inj study of fig7 is one
 compiled program per seed group.
 
 Scales (what departs from the paper is listed in docs/RESULTS.md, "Protocol"):
-  gpu    the paper's budget on the gpu preset: DLSRL's published per-task settings (50 envs,
-         UTD and initial rollouts from configs/tasks.py, 3 x 2048 networks, noise bound 1),
-         env steps per task from configs/tasks.py (DLSRL's Can run is about 1.9M), 5 seeds,
-         evaluations every 50k env steps on 100 reporting (the paper's 100) + 100 selection
-         episodes.
+  gpu    the gpu preset, DLSRL's published per-task settings (50 envs, UTD and initial
+         rollouts from configs/tasks.py, 3 x 2048 networks, noise bound 1), with the budget
+         truncated to what one device session holds: 900k env steps per agent (the published
+         1.9M's initial rollouts and 37.5 % of its online transitions), 4 seeds in one
+         4-agent program, evaluations every 150k env steps on 100 reporting (the paper's 100)
+         + 20 selection episodes.
   cpu    a few hours of the 2-core CPU per experiment: the cpu preset, the authors' settings
          with only budget departures (4 envs, batch 32, UTD 2, 2 x 256 networks), 80,000 env
          steps per run (8 % of Lift's, 4 % of Can's paper budget), 3 seeds, evaluations every
@@ -28,6 +29,9 @@ from __future__ import annotations
 import dataclasses
 
 from configs.presets import CPU_PLAIN
+
+# Env steps per agent of the gpu scale: the published 1,900,200 truncated to fit one device session.
+GPU_SESSION_STEPS = 900_000
 
 # The chunk length H of the shipped base policies: used only to size the plan
 # (progress and time estimates) before any policy is loaded.
@@ -235,13 +239,26 @@ class Scale:
 SCALES: dict[str, Scale] = {
     s.name: s
     for s in (
+        # The published settings truncated to what one device session holds: a machine is held at
+        # most 30 min and a fresh one cannot resume (the replay buffers are over what a call
+        # carries), so a program must finish inside three chained 10-min calls on one warm machine.
+        # A 4-agent Can program reached 900k env steps per agent in about 1,460 s of training and
+        # evaluation on an H100 (1,704 s of the machine with its start): 1,501 x 50 initial chunk
+        # transitions (300,200 env steps, the published ones) and 149,950 online ones, 37.5 % of
+        # the published 400,000. The evaluations at 150k and 300k fall in the initial rollouts, so
+        # they score the untrained actor. 20 selection episodes keep the evaluations short.
         Scale(
             "gpu",
             "gpu",
-            seeds=5,
-            agents_per_program=20,
-            overrides=(("eval_every", 50_000), ("eval_episodes", 100), ("selection_episodes", 100)),
-            budget_fractions=(0.25, 0.5, 1.0),
+            seeds=4,
+            agents_per_program=4,
+            overrides=(
+                ("steps", GPU_SESSION_STEPS),
+                ("eval_every", 150_000),
+                ("eval_episodes", 100),
+                ("selection_episodes", 20),
+            ),
+            budget_fractions=(1 / 3, 2 / 3, 1.0),
         ),
         # The gpu preset before it followed DLSRL's configs, as its committed Can run was made
         # (results/fig4-gpu_plain): DSRL's UTD 20 and 2M env steps, lambda_inj 0.06, noise bound 2.5.

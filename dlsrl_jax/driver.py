@@ -331,12 +331,23 @@ def _train_and_record(
     wall_offset + time.time() is the run's wall time (earlier calls of a resumed run included).
     """
     states, hp, gen_params, episodes = args
-    states, m = programs.train_interval(states, hp, gen_params)
+    t0 = time.time()
+    states, m = jax.block_until_ready(programs.train_interval(states, hp, gen_params))
+    t1 = time.time()
     ev = programs.evaluate(states, hp, gen_params, episodes)
     if programs.diagnose is not None:
         m = {**m, **programs.diagnose(states, hp, gen_params)}
     m, ev, counters = jax.device_get(
         (m, ev, (states.env_steps, states.iteration, states.updates, states.nonfinite_iteration))
+    )
+    _append_timing(
+        out_dir_of(latest),
+        interval=interval,
+        agents=len(agents),
+        env_steps=int(np.asarray(counters[0])[0]),
+        interval_env_steps=programs.iterations_per_interval * programs.env_steps_per_iteration,
+        train_seconds=t1 - t0,
+        eval_seconds=time.time() - t1,
     )
     env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
     check_finite(agents, bad, programs.env_steps_per_iteration, latest if cfg.checkpoints else None)
@@ -349,6 +360,24 @@ def _train_and_record(
             {"intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best, "wall_time": wall},
         )
     return states
+
+
+TIMINGS_FILE = "timings.jsonl"
+
+
+def out_dir_of(latest: pathlib.Path) -> pathlib.Path:
+    """The run folder of its `checkpoints/latest` path."""
+    return latest.parent.parent
+
+
+def _append_timing(out_dir: pathlib.Path, **timing) -> None:
+    """One line of the run folder's timings.jsonl: an interval's training and evaluation seconds
+    (env steps per agent: at its end and in it), with the time it was written.
+
+    Kept out of metrics.jsonl, whose rows are compared bit for bit across runs; a resumed run
+    appends to it, so each call's throughput can be read from the folder (benchmarks/gpu).
+    """
+    io_lib.append_metrics(out_dir / TIMINGS_FILE, {**timing, "time": time.time()})
 
 
 def _record_interval(

@@ -16,21 +16,23 @@
 #   MODE=train        one train.py run, resumed across calls while the machine is warm
 #
 # MODE=experiment: python -m dlsrl_jax.experiments $EXP --scale=$SCALE [--env ...] [--methods ...]
-#   for TRAIN_TIMEOUT seconds (default 540) in DIR (default gpu_runs/$EXP-$SCALE, an ignored
-#   folder of the device's checkout that stays while the machine is warm, so the same command
-#   within the machine's idle time resumes from the runs' last checkpoints, written at every
-#   evaluation). A tracked DIR (results/<EXP>-<SCALE>) travels with the tree, so a call on a fresh
-#   machine skips the runs an earlier call finished and brought back. Then --report redraws the
-#   tables and figure; returns experiment_<i>.log, experiment.tar and gpu_util.csv (metrics.jsonl, config.json,
-#   summaries, tables, figure; no checkpoints: they hold the replay buffers, about 146 MB per
-#   gpu-scale Can agent, over the 64 MiB a call carries, so on a fresh machine an unfinished run
-#   restarts from step 0).
+#   for TRAIN_TIMEOUT seconds (default 540) in DIR (default /tmp/gpu_runs/$EXP-$SCALE: outside the
+#   carried tree, so it stays while the machine is warm and the same command within the machine's
+#   30 s idle window resumes from the runs' last checkpoints, written at every evaluation; XLA's
+#   compile cache, ~/.cache/dlsrl_jax/xla, stays likewise). A tracked DIR (results/<EXP>-<SCALE>)
+#   travels with the tree instead, so a call on a fresh machine skips the runs an earlier call
+#   finished and brought back. Then --report redraws the tables and figure; returns
+#   experiment_<i>.log, experiment.tar (metrics.jsonl, timings.jsonl, config.json, summaries,
+#   tables, figure; no checkpoints: they hold the replay buffers, about 146 MB per gpu-scale Can
+#   agent, over the 64 MiB a call carries, so on a fresh machine an unfinished run restarts from
+#   step 0), throughput.json (this call's intervals per run: env steps/s per agent with and
+#   without the evaluations, seconds per evaluation, the card; benchmarks/gpu/throughput.py) and
+#   gpu_util.csv.
 #     EXP     fig4 | fig6 | fig7 | table1 | departures ... (empty with PROFILE set: profile only)
 #     ENVS    comma list of tasks (--env each);  METHODS  comma list (--methods)
 #     SCALE   gpu (default) or cpu: the cpu scale's runs, episodes and budget on the card, so the
 #             numbers compare with the 2-core CPU's results/<EXP>-cpu
-#     AGENTS  --agents-per-program (default 20 at either scale; fewer agents reach their first
-#             checkpoint sooner, which matters when the machine may be taken back)
+#     AGENTS  --agents-per-program (default: the scale's, 4 at gpu scale, 1 at cpu scale)
 #     PROFILE=<env>  first run MODE=profile on that task (PROFILE_TIMEOUT, default 200 s)
 #     PARALLEL=N  N experiment commands side by side on the card (default 1), each with 0.9 / N of
 #             its memory: the per-run locks give each command the next unfinished run, so
@@ -96,6 +98,7 @@
 source benchmarks/gpu/setup.sh || exit 1
 MODE=${MODE:-experiment}
 T0=$SECONDS
+CALL_START=$(date +%s)
 say() { echo "== $* ($((SECONDS - T0)) s)"; }
 quiet() { grep -v -i warp; }
 # The tool kills the command at 600 s, and what is not yet in $OUT is lost: each mode's processes stop
@@ -141,12 +144,13 @@ run_experiment() {
   [ -n "${PROFILE:-}" ] && run_profile
   [ -z "${EXP:-}" ] && return 0
   local SCALE=${SCALE:-gpu}
-  local DIR=${DIR:-gpu_runs/$EXP-$SCALE}
+  # outside the carried tree: the tree the next call sends replaces the device's checkout, /tmp stays
+  local DIR=${DIR:-/tmp/gpu_runs/$EXP-$SCALE}
   local ARGS=(--scale=$SCALE --out=$DIR --no-progress)
   for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
   [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
-  ARGS+=(--agents-per-program=${AGENTS:-20})
-  mkdir -p gpu_runs "$DIR"
+  [ -n "${AGENTS:-}" ] && ARGS+=(--agents-per-program=$AGENTS)
+  mkdir -p "$DIR"
   # the training stops by TRAIN_TIMEOUT or 45 s before CALL_LIMIT (the report and the packing)
   local T=$(cap ${TRAIN_TIMEOUT:-540} 45) n=${PARALLEL:-1} i pids=()
   for i in $(seq 1 $n); do
@@ -159,8 +163,15 @@ run_experiment() {
   echo "experiment commands ($n side by side) done after $SECONDS s (each stopped by the ${T} s limit at the latest)"
   for i in $(seq 1 $n); do echo "-- experiment_$i.log"; quiet < $OUT/experiment_$i.log | tail -n $((30 / n + 4)); done
   pack_experiment "$DIR"  # the metrics first, should the report not finish
+  throughput_row "$DIR"
   timeout $(left 8) python3 -m dlsrl_jax.experiments $EXP "${ARGS[@]}" --report 2>&1 | quiet | tail -n 30
   pack_experiment "$DIR"
+}
+
+throughput_row() {
+  # this call's intervals in every run folder under $1: env steps/s per agent, seconds per evaluation, card
+  timeout 20 python3 benchmarks/gpu/throughput.py "$1" --since=$CALL_START \
+    --card="$(nvidia-smi --query-gpu=name --format=csv,noheader | head -1)" --json=$OUT/throughput.json 2>&1 | quiet
 }
 
 pack_experiment() {
