@@ -33,10 +33,6 @@ from configs.presets import CPU_PLAIN
 # Env steps per agent of the gpu scale: the published 1,900,200 truncated to fit one device session.
 GPU_SESSION_STEPS = 900_000
 
-# The chunk length H of the shipped base policies: used only to size the plan
-# (progress and time estimates) before any policy is loaded.
-PLAN_HORIZON = 4
-
 
 @dataclasses.dataclass(frozen=True)
 class Method:

@@ -30,9 +30,24 @@ class TaskDefaults:
     adapter: dict = dataclasses.field(default_factory=dict)  # published-adapter fields (TrainConfig names)
 
 
-# The training envs of DLSRL's runs, the unit its warm-up and ramp counts assume.
+# The chunk length H (control steps per chunk transition) of every shipped base policy: what
+# converts env steps to chunk transitions before a policy is loaded (the experiments' plan, the
+# published budget, the adapter schedule's scaling in configs/train.py).
+CHUNK_HORIZON = 4
+# The training envs of DLSRL's runs.
 PUBLISHED_NUM_ENVS = 50
-_BUDGET = (1501 + 400_000 // PUBLISHED_NUM_ENVS) * PUBLISHED_NUM_ENVS * 4
+# DLSRL's online chunk transitions (`learn(total_timesteps=400000)`), the budget its adapter
+# warm-up and ramp are counted in.
+PUBLISHED_ONLINE_TRANSITIONS = 400_000
+_BUDGET = (1501 * PUBLISHED_NUM_ENVS + PUBLISHED_ONLINE_TRANSITIONS) * CHUNK_HORIZON
+
+
+def online_transitions(steps: int, num_envs: int, initial_rollout_iterations: int) -> int:
+    """The online chunk transitions (all training envs) of a budget of `steps` env steps: its chunk
+    transitions (steps / CHUNK_HORIZON) less the initial rollouts' (iterations x num_envs), at least 0."""
+    return max(steps // CHUNK_HORIZON - initial_rollout_iterations * num_envs, 0)
+
+
 _LIFT_ADAPTER = dict(
     critic_effect_scale=20.0,
     adapter_l2=5e-2,

@@ -17,6 +17,7 @@ import re
 import shutil
 
 from configs import experiments as exp_cfg
+from configs import tasks as tasks_lib
 from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import driver
@@ -53,13 +54,13 @@ class PlannedRun:
 
     @property
     def work(self) -> int:
-        """Env steps of all its agents together (0 for the base policy's evaluation)."""
+        """Env steps of all its agents together (0 for the base policy's evaluation), sized with the
+        shipped policies' chunk length before any policy is loaded."""
         if self.config.algo == "base":
             return 0
-        per_interval = self.config.iterations_per_interval(exp_cfg.PLAN_HORIZON) * self.config.chunk_env_steps(
-            exp_cfg.PLAN_HORIZON
-        )
-        return self.num_agents * self.config.num_intervals(exp_cfg.PLAN_HORIZON) * per_interval
+        horizon = tasks_lib.CHUNK_HORIZON
+        per_interval = self.config.iterations_per_interval(horizon) * self.config.chunk_env_steps(horizon)
+        return self.num_agents * self.config.num_intervals(horizon) * per_interval
 
 
 def available_methods(experiment: exp_cfg.Experiment) -> tuple[list[str], list[str]]:

@@ -18,6 +18,7 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from configs import experiments as exp_cfg
+from configs import tasks as tasks_lib
 from configs.train import TrainConfig
 from dlsrl_jax import driver
 from dlsrl_jax.experiments import lock as lock_lib
@@ -108,7 +109,7 @@ class Progress:
         self._run_agents = run.num_agents
         self._run_label, self._run_started = run.label, time.time()
         self._per_agent = run.work // run.num_agents
-        self._per_interval = self._per_agent // max(1, run.config.num_intervals(exp_cfg.PLAN_HORIZON))
+        self._per_interval = self._per_agent // max(1, run.config.num_intervals(tasks_lib.CHUNK_HORIZON))
         self.bar.set_postfix_str(run.label)
 
     def callback(self, env_steps_per_agent: int) -> None:
