@@ -417,7 +417,7 @@ class TrainConfig:
         "only",
     )
     latent_critic_input: str = setting(
-        "features",
+        _ADAPTER.critic_input,
         choices=CRITIC_INPUTS,
         group="published",
         legacy="codes",

@@ -18,7 +18,8 @@ published (the default; the authors' code, xianchaoxiu/DLSRL `official_dp_adapte
   * gate_max per feature: the paper's lambda_inj = 0.03 is a delta of at most 0.006, and
   about 5e-4 at a gate code of 0. The actor's loss adds four penalties (on the bounded
   feature, the gate and both codes) and scales the gradient of the adapter codes by
-  `gradient_scale`; the latent critic reads the codes, scaled (`critic_input`).
+  `gradient_scale`; the latent critic reads the delta, or the codes, scaled (`critic_input`;
+  docs/training.md says which and why).
 
 What the public code leaves unread (its trainer ships only as a zip) is our reading, marked
 "inferred" in docs/training.md: the gate formula, that feature_scale multiplies before the
@@ -58,7 +59,7 @@ class AdapterSpec:
     gradient_scale: float = 0.5
     warmup: int = 10_000  # chunk transitions of all training envs
     ramp: int = 75_000
-    critic_input: str = "codes"
+    critic_input: str = "features"  # what Q_lat reads of the adapter (CRITIC_INPUTS)
 
 
 def gate(spec: AdapterSpec, gate_code: jax.Array) -> jax.Array:
