@@ -40,15 +40,23 @@ def flag_of(name: str, s: settings_lib.Setting) -> str | None:
     return "--" + name.replace("_", "-") if s.flag == "" else s.flag
 
 
+def _schedule_scaling_text() -> str:
+    """--help's words for how a preset scales the task's adapter warm-up and ramp
+    (configs/train.py `_scale_adapter_schedule`)."""
+    initial = tasks_lib.TASKS[config_lib.TrainConfig.env].initial_rollout_iterations
+    return (
+        " at DLSRL's budget, scaled by the preset's online chunk transitions over DLSRL's "
+        f"{tasks_lib.PUBLISHED_ONLINE_TRANSITIONS:,} (--steps does not rescale them); with "
+        "--adapter-schedule-origin=start by the run's initial-rollout transitions over DLSRL's "
+        f"({initial:,} iterations x {tasks_lib.PUBLISHED_NUM_ENVS} envs)"
+    )
+
+
 def _layer_default(name: str) -> str:
     """Where a field's value comes from when not given: the task, the scale preset, or its default."""
     if name in config_lib.task_values(tasks_lib.TASKS[config_lib.TrainConfig.env]):
         text = ", ".join(f"{k}: {config_lib.task_values(t)[name]}" for k, t in tasks_lib.TASKS.items())
-        scaled = (
-            " at the published initial rollouts, scaled by the run's"
-            if name in config_lib.SCALED_BY_INITIAL_ROLLOUTS
-            else ""
-        )
+        scaled = _schedule_scaling_text() if name in config_lib.SCALED_SCHEDULE_FIELDS else ""
         return f"default: per task ({text}){scaled}"
     base = settings_lib.defaults_of(config_lib.TrainConfig)[name]
     if any(name in preset for preset in presets_lib.PRESETS.values()):

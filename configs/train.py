@@ -35,7 +35,7 @@ from configs import presets as presets_lib
 from configs import settings as settings_lib
 from configs import tasks as tasks_lib
 from configs.settings import setting
-from dlsrl_jax.adapter import ADAPTERS, CRITIC_INPUTS, AdapterSpec
+from dlsrl_jax.adapter import ADAPTERS, CRITIC_INPUTS, SCHEDULE_ORIGINS, AdapterSpec
 from dlsrl_jax.precision import MATMUL_DTYPES
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
@@ -561,13 +561,23 @@ class TrainConfig:
         _ADAPTER.warmup,
         range=(0, 10**10),
         group="published",
-        help=_PUBLISHED + "chunk transitions (all training envs) with s(t) = 0",
+        help=_PUBLISHED + "chunk transitions (all training envs, counted from --adapter-schedule-origin) with s(t) = 0",
     )
     adapter_ramp: int = setting(
         _ADAPTER.ramp,
         range=(0, 10**10),
         group="published",
         help=_PUBLISHED + "chunk transitions over which s(t) then rises linearly to lambda_inj",
+    )
+    adapter_schedule_origin: str = setting(
+        _ADAPTER.schedule_origin,
+        choices=SCHEDULE_ORIGINS,
+        group="published",
+        legacy="start",
+        choice_error="unknown adapter schedule origin {value!r}; allowed: {allowed}",
+        help=_PUBLISHED + "where s(t)'s count of chunk transitions starts: 'first_update' (the authors' code: "
+        "the online transitions, SB3's num_timesteps once learning starts after the initial rollouts) or "
+        "'start' (from step 0, the initial rollouts included: the earlier reading)",
     )
     # ---- the baselines (--algo=jsrl, --algo=dppo; ALGO_SETTINGS): static, ignored by the other
     # algorithms; read as cfg.jsrl.stages, cfg.dppo.ft_steps, named jsrl_stages, dppo_ft_steps.
@@ -772,8 +782,11 @@ def validate_dppo(cfg: TrainConfig) -> None:
         )
 
 
-# The task settings that count the published initial rollouts' transitions (_scale_adapter_schedule).
-SCALED_BY_INITIAL_ROLLOUTS = ("adapter_warmup", "adapter_ramp")
+# The task settings that count chunk transitions of DLSRL's budget: a preset with a smaller one
+# scales them (_scale_adapter_schedule).
+SCALED_SCHEDULE_FIELDS = ("adapter_warmup", "adapter_ramp")
+# The settings of the preset's budget the scaling reads (_preset_budget).
+_BUDGET_FIELDS = ("steps", "num_envs", "initial_rollout_iterations")
 
 
 def task_values(task: tasks_lib.TaskDefaults) -> dict[str, Any]:
@@ -803,28 +816,56 @@ def resolve(env: str, preset: str = "auto", preset_values: dict | None = None, *
     task = tasks_lib.TASKS[env]
     values: dict[str, Any] = {"env": env, "preset": preset, **task_values(task)}
     algo_preset = presets_lib.ALGO_PRESETS.get(overrides.get("algo") or TrainConfig.algo, {})
-    for name, v in {**presets_lib.PRESETS[preset], **(preset_values or {}), **algo_preset.get(preset, {})}.items():
+    scale_preset = {**presets_lib.PRESETS[preset], **(preset_values or {})}
+    for name, v in {**scale_preset, **algo_preset.get(preset, {})}.items():
         values[name] = getattr(task, name) if v == "task" else v
     for name, v in overrides.items():
         if name not in SETTINGS:
             raise ValueError(f"unknown setting {name!r}; known: {sorted(SETTINGS)}")
         if v is not None:
             values[name] = v
-    _scale_adapter_schedule(values, task, overrides)
+    _scale_adapter_schedule(values, task, overrides, _preset_budget(scale_preset, task))
     return validate(TrainConfig(**settings_lib.nest(TrainConfig, values)))
 
 
-def _scale_adapter_schedule(values: dict[str, Any], task, overrides: dict) -> None:
-    """The published warm-up and ramp, scaled by this run's initial-rollout transitions.
+def _preset_budget(scale_preset: dict[str, Any], task: tasks_lib.TaskDefaults) -> dict[str, int]:
+    """The scale preset's steps, num_envs and initial_rollout_iterations ("task": the task's value,
+    configs/tasks.py; unset: TrainConfig's default), whatever the caller or an algorithm preset sets."""
+    defaults = settings_lib.defaults_of(TrainConfig)
+    budget = {name: scale_preset.get(name, defaults[name]) for name in _BUDGET_FIELDS}
+    return {name: getattr(task, name) if v == "task" else v for name, v in budget.items()}
 
-    DLSRL's values count transitions of a run with the published initial rollouts (1,501
-    iterations x 50 envs); a run with fewer (the cpu preset's 240 x 4) gets them scaled by the
-    ratio, so the adapter comes on at the same point relative to the start of learning. The
-    published rollouts give the published values; a value set by the caller is kept.
+
+def _scale_adapter_schedule(values: dict[str, Any], task, overrides: dict, preset_budget: dict[str, int]) -> None:
+    """The published warm-up and ramp, scaled to the preset's budget; a value the caller set is kept.
+
+    DLSRL's values count chunk transitions of its budget. With the schedule counted from the
+    first update (adapter_schedule_origin "first_update", the authors' code) they scale by the
+    ratio of online chunk transitions, the preset's over DLSRL's 400,000 (cpu preset: 80,000
+    env steps / H = 4 less 240 x 4 initial = 19,040; Lift 10,000 / 75,000 -> 476 / 3,570), so
+    the adapter comes on at the same share of learning. The ratio reads the preset's budget, not
+    the caller's `steps`: a run truncated or extended with --steps keeps its preset's values
+    (the gpu preset's ratio is 1). With the count from step 0 ("start", the earlier reading)
+    they scale by the ratio of initial-rollout transitions, this run's over DLSRL's 1,501 x 50
+    (cpu preset: 240 x 4; Lift 128 / 959).
     """
-    initial = values.get("initial_rollout_iterations", TrainConfig.initial_rollout_iterations)
-    envs = values.get("num_envs", TrainConfig.num_envs)
-    ratio = initial * envs / (task.initial_rollout_iterations * tasks_lib.PUBLISHED_NUM_ENVS)
-    for name in SCALED_BY_INITIAL_ROLLOUTS:
+    if values.get("adapter_schedule_origin", TrainConfig.adapter_schedule_origin) == "start":
+        ratio = _initial_rollouts_ratio(values, task)
+    else:
+        ratio = _online_budget_ratio(preset_budget, task)
+    for name in SCALED_SCHEDULE_FIELDS:
         if overrides.get(name) is None and ratio != 1.0:
             values[name] = int(round(values[name] * ratio))
+
+
+def _online_budget_ratio(preset_budget: dict[str, int], task: tasks_lib.TaskDefaults) -> float:
+    """The preset's online chunk transitions over DLSRL's (the task's budget at 50 envs: 400,000)."""
+    published = tasks_lib.online_transitions(task.steps, tasks_lib.PUBLISHED_NUM_ENVS, task.initial_rollout_iterations)
+    return tasks_lib.online_transitions(**preset_budget) / published
+
+
+def _initial_rollouts_ratio(values: dict[str, Any], task: tasks_lib.TaskDefaults) -> float:
+    """This run's initial-rollout chunk transitions over DLSRL's 1,501 x 50 (the "start" origin's rule)."""
+    initial = values.get("initial_rollout_iterations", TrainConfig.initial_rollout_iterations)
+    envs = values.get("num_envs", TrainConfig.num_envs)
+    return initial * envs / (task.initial_rollout_iterations * tasks_lib.PUBLISHED_NUM_ENVS)

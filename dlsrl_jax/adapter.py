@@ -13,13 +13,15 @@ published (the default; the authors' code, xianchaoxiu/DLSRL `official_dp_adapte
       gate(g) = gate_max * sigmoid(gate_logit_scale * g + gate_logit_bias)
       s(t) = lambda_inj * schedule(t)   (lambda_inj is the configs' `injection_scale`)
 
-  schedule(t) is 0 for the first `warmup` chunk transitions (all training envs together,
-  SB3's num_timesteps), then rises linearly to 1 over `ramp` more. So |delta| <= lambda_inj
-  * gate_max per feature: the paper's lambda_inj = 0.03 is a delta of at most 0.006, and
-  about 5e-4 at a gate code of 0. The actor's loss adds four penalties (on the bounded
-  feature, the gate and both codes) and scales the gradient of the adapter codes by
-  `gradient_scale`; the latent critic reads the delta, or the codes, scaled (`critic_input`;
-  docs/training.md says which and why).
+  schedule(t) is 0 for the first `warmup` chunk transitions, then rises linearly to 1 over
+  `ramp` more; t is SB3's num_timesteps, the online chunk transitions of all training envs
+  together counted from the first update (the authors' code writes the initial rollouts
+  straight into the replay buffer and then starts `learn()` at num_timesteps 0;
+  `schedule_transitions`). So |delta| <= lambda_inj * gate_max per feature: the paper's
+  lambda_inj = 0.03 is a delta of at most 0.006, and about 5e-4 at a gate code of 0. The
+  actor's loss adds four penalties (on the bounded feature, the gate and both codes) and
+  scales the gradient of the adapter codes by `gradient_scale`; the latent critic reads the
+  delta, or the codes, scaled (`critic_input`; docs/training.md says which and why).
 
 What the public code leaves unread (its trainer ships only as a zip) is our reading, marked
 "inferred" in docs/training.md: the gate formula, that feature_scale multiplies before the
@@ -38,6 +40,10 @@ ADAPTERS = ("published", "plain")
 # adapter's 17 scaled by critic_effect_scale * s(t)) or "features" (the paper's Q_lat(o, z, f):
 # with the published adapter the delta itself, scaled by critic_effect_scale).
 CRITIC_INPUTS = ("codes", "features")
+# Where the schedule's t starts counting: "first_update" (the authors' code: online chunk
+# transitions, SB3's num_timesteps after the initial rollouts) or "start" (every chunk transition
+# from step 0, the initial rollouts included: the earlier reading, kept for the runs made with it).
+SCHEDULE_ORIGINS = ("first_update", "start")
 GATE_DIM = 1
 
 
@@ -57,9 +63,15 @@ class AdapterSpec:
     control_l2: float = 5e-2  # on u^2 (control_code_l2)
     gate_code_l2: float = 5e-1  # on g^2 (gate_code_l2)
     gradient_scale: float = 0.5
-    warmup: int = 10_000  # chunk transitions of all training envs
+    warmup: int = 10_000  # chunk transitions of all training envs (schedule_transitions)
     ramp: int = 75_000
     critic_input: str = "features"  # what Q_lat reads of the adapter (CRITIC_INPUTS)
+    schedule_origin: str = "first_update"  # where the schedule's count starts (SCHEDULE_ORIGINS)
+
+    def __post_init__(self):
+        for name, allowed in (("critic_input", CRITIC_INPUTS), ("schedule_origin", SCHEDULE_ORIGINS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"AdapterSpec {name}={getattr(self, name)!r} is not allowed; allowed: {list(allowed)}")
 
 
 def gate(spec: AdapterSpec, gate_code: jax.Array) -> jax.Array:
@@ -76,11 +88,37 @@ def bounded_feature(spec: AdapterSpec, f: jax.Array) -> jax.Array:
 
 
 def schedule(spec: AdapterSpec, transitions: jax.Array) -> jax.Array:
-    """0 during the warm-up, then a linear ramp to 1 over `ramp` chunk transitions (1 if ramp is 0)."""
+    """0 during the warm-up, then a linear ramp to 1 over `ramp` chunk transitions (1 if ramp is 0).
+
+    `transitions` is the schedule's t (schedule_transitions).
+    """
     t = jnp.asarray(transitions, jnp.float32) - spec.warmup
     if spec.ramp <= 0:
         return jnp.where(t >= 0, 1.0, 0.0)
     return jnp.clip(t / spec.ramp, 0.0, 1.0)
+
+
+def schedule_transitions(
+    spec: AdapterSpec, iteration: jax.Array, num_envs: int, initial_rollout_iterations: int
+) -> jax.Array:
+    """The schedule's t after `iteration` vectorised chunk steps of `num_envs` training envs.
+
+    "first_update" (the authors' code): the online chunk transitions, max(iteration - initial
+    rollout iterations, 0) x num_envs, as SB3's num_timesteps counts them once `learn()` starts
+    after the initial rollouts. The loop reads the iteration counter before it increments it
+    when acting (dlsrl_jax/loop.py `_collector`) and after when updating, so the first online
+    iteration's chunk is chosen at t = 0 and its updates see t = num_envs, as SB3's first
+    action and first update do. "start": every chunk transition since step 0, the initial
+    rollouts included (iteration x num_envs).
+    """
+    if spec.schedule_origin == "start":
+        return iteration * num_envs
+    return jnp.maximum(iteration - initial_rollout_iterations, 0) * num_envs
+
+
+def schedule_at(spec: AdapterSpec, iteration: jax.Array, num_envs: int, initial_rollout_iterations: int) -> jax.Array:
+    """schedule(t) after `iteration` vectorised chunk steps (schedule_transitions)."""
+    return schedule(spec, schedule_transitions(spec, iteration, num_envs, initial_rollout_iterations))
 
 
 def delta(spec: AdapterSpec, f: jax.Array, gate_code: jax.Array, runtime_scale) -> jax.Array:

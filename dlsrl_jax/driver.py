@@ -112,6 +112,7 @@ IDENTITY_OMITTED_AT_DEFAULT = {
 # The published adapter's own settings: they define the computation only with --adapter=published.
 PUBLISHED_ADAPTER_FIELDS = (
     "latent_critic_input",
+    "adapter_schedule_origin",
     "gate_max",
     "gate_logit_scale",
     "gate_logit_bias",

@@ -69,6 +69,7 @@ def test_tables_are_views_of_the_declarations():
         "distill_pairing": "min",
         "log_std_min": -5.0,
         "initial_noise_clip": 0.0,
+        "adapter_schedule_origin": "start",
     }
     assert set(config_lib.TASK_ADAPTER_FIELDS) == set(tasks.TASKS["lift_mjx"].adapter)
     assert config_lib.PUBLISHED_SETTINGS["adapter"][1] == ("published", "plain")

@@ -15,7 +15,7 @@ from configs import presets as presets_lib
 from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import adapter as adapter_lib
-from dlsrl_jax import obs_range
+from dlsrl_jax import driver, obs_range
 from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos import dlsrl_family
 from dlsrl_jax.algos.dlsrl.injection import generate_actions, injection_delta, latent_adapter_input
@@ -72,9 +72,11 @@ def test_delta_is_bounded_by_injection_scale_times_gate_max(policy):
 
 
 def _actions(spec, policy, params, hp, obs, key, transitions, warm=False):
-    """The training act() of the DLSRL family at a given number of collected chunk transitions."""
+    """The training act() of the DLSRL family at a given number of collected chunk transitions (no
+    initial rollouts in the count: `warm` says whether this chunk is one)."""
     cfg = TrainConfig(
         algo=spec.algo,
+        initial_rollout_iterations=0,
         hidden_width=16,
         hidden_layers=1,
         mapper_width=8,
@@ -255,12 +257,16 @@ def test_old_configs_read_the_earlier_behaviour_and_bad_values_are_clear():
         config_lib.validate(TrainConfig(adapter="bogus"))
     with pytest.raises(ValueError, match="distill_steps=0 is out of range"):
         config_lib.validate(TrainConfig(distill_steps=0))
-    # the published schedule scales with the run's initial rollouts; the gpu preset keeps DLSRL's
+    # the published schedule scales with the preset's online budget, the gpu preset keeps DLSRL's;
+    # the earlier reading ("start") scales with the run's initial rollouts
     gpu = config_lib.resolve("can_mjx", "gpu")
     assert (gpu.adapter_warmup, gpu.adapter_ramp, gpu.utd, gpu.noise_magnitude) == (5000, 25000, 10, 1.0)
     cpu = config_lib.resolve("lift_mjx", "cpu")
-    assert cpu.adapter_warmup == round(10_000 * 240 * 4 / (1501 * 50))
-    assert set(presets_lib.CPU_PLAIN) >= set(config_lib.LEGACY_VALUES) - {"latent_critic_input"}
+    assert (cpu.adapter_warmup, cpu.adapter_ramp) == (round(10_000 * 19_040 / 400_000), 3570) == (476, 3570)
+    start = config_lib.resolve("lift_mjx", "cpu", adapter_schedule_origin="start")
+    assert start.adapter_warmup == round(10_000 * 240 * 4 / (1501 * 50)) == 128
+    # the plain cpu preset sets every earlier behaviour but the published adapter's own settings
+    assert set(presets_lib.CPU_PLAIN) >= set(config_lib.LEGACY_VALUES) - set(driver.PUBLISHED_ADAPTER_FIELDS)
 
 
 def test_batched_distillation_steps_equal_the_steps_one_by_one(policy):

@@ -28,7 +28,7 @@ TINY_FLAGS = [
     "--selection-episodes=4",
     "--steps=96",
     "--no-progress",
-    # tiny_config()'s adapter schedule: on after 16 chunk transitions
+    # tiny_config()'s adapter schedule: on after 16 online chunk transitions
     "--adapter-warmup=0",
     "--adapter-ramp=16",
 ]

@@ -101,11 +101,13 @@ def make(cfg: TrainConfig, env, policy) -> Algorithm:
     updates_fn = replay_updates(spec, policy, inject_mask, cfg.utd, cfg.actor_delay_updates)
 
     def scaled(state, hp):
-        """hp whose lambda_inj is the injection scale now: the published adapter's schedule over the
-        chunk transitions collected (dlsrl_jax/adapter.py), or the plain adapter's ramp over updates
-        (inj_ramp_updates; constant without)."""
+        """hp whose lambda_inj is the injection scale now: the published adapter's schedule at the
+        iterations done (adapter_lib.schedule_transitions decides what it counts: by default the
+        online chunk transitions since the initial rollouts), or the plain adapter's ramp over
+        updates (inj_ramp_updates; constant without)."""
         if spec.published:
-            return hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, state.iteration * n_envs))
+            s = adapter_lib.schedule_at(spec.adapter, state.iteration, n_envs, initial_rollouts)
+            return hp.replace(lambda_inj=hp.lambda_inj * s)
         return with_injection_scale(hp, state.updates, cfg.actor_delay_updates)
 
     def init(key, hp, gen_params):

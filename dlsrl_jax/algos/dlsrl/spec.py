@@ -147,6 +147,7 @@ def adapter_spec_from_config(cfg: TrainConfig) -> adapter_lib.AdapterSpec | None
         warmup=cfg.adapter_warmup,
         ramp=cfg.adapter_ramp,
         critic_input=cfg.latent_critic_input,
+        schedule_origin=cfg.adapter_schedule_origin,
     )
 
 
