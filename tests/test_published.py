@@ -53,6 +53,52 @@ def test_schedule_is_off_during_warmup_then_ramps_linearly():
     np.testing.assert_array_equal(np.asarray(adapter_lib.schedule(no_ramp, jnp.asarray([9, 10]))), [0.0, 1.0])
 
 
+def test_schedule_counts_online_transitions_from_the_first_update_or_every_one_from_the_start():
+    iterations = jnp.asarray([0, 2, 3, 4, 10])  # 3 initial-rollout iterations of 4 envs
+    first_update = adapter_lib.AdapterSpec(schedule_origin="first_update")
+    start = adapter_lib.AdapterSpec(schedule_origin="start")
+    assert adapter_lib.AdapterSpec().schedule_origin == "first_update"
+    got = adapter_lib.schedule_transitions(first_update, iterations, 4, 3)
+    np.testing.assert_array_equal(np.asarray(got), [0, 0, 0, 4, 28])
+    np.testing.assert_array_equal(
+        np.asarray(adapter_lib.schedule_transitions(start, iterations, 4, 3)), [0, 8, 12, 16, 40]
+    )
+    with pytest.raises(
+        ValueError, match="schedule_origin='bogus' is not allowed; allowed: \\['first_update', 'start'\\]"
+    ):
+        adapter_lib.AdapterSpec(schedule_origin="bogus")
+
+
+def _schedule(env, preset="cpu", **overrides):
+    cfg = config_lib.resolve(env, preset, **overrides)
+    return cfg.adapter_warmup, cfg.adapter_ramp
+
+
+def test_warmup_and_ramp_scale_by_the_presets_online_budget():
+    """first_update (the default): the preset's online chunk transitions over DLSRL's 400,000
+    (cpu: 80,000 / 4 - 240 x 4 = 19,040), whatever the run's own --steps."""
+    assert config_lib.resolve("lift_mjx", "cpu").adapter_schedule_origin == "first_update"
+    assert _schedule("lift_mjx") == (476, 3570)
+    assert _schedule("can_mjx") == (238, 1190)
+    assert _schedule("can_mjx", "gpu") == (5000, 25000)
+    assert _schedule("can_mjx", "gpu", steps=900_000) == (5000, 25000)  # the experiments' gpu scale
+    assert _schedule("lift_mjx", steps=200_000, num_envs=16) == (476, 3570)
+    # a value the user sets is kept; the other one still scales
+    assert _schedule("lift_mjx", adapter_warmup=7) == (7, 3570)
+    assert _schedule("can_mjx", "gpu", adapter_ramp=11) == (5000, 11)
+
+
+def test_start_scales_by_the_runs_initial_rollouts_as_before():
+    """The earlier reading: this run's initial-rollout transitions over DLSRL's 1,501 x 50."""
+    ratio = 240 * 4 / (1501 * 50)
+    assert _schedule("lift_mjx", adapter_schedule_origin="start") == (128, 959)
+    assert (128, 959) == (round(10_000 * ratio), round(75_000 * ratio))
+    assert _schedule("can_mjx", adapter_schedule_origin="start") == (64, 320)
+    assert _schedule("can_mjx", "gpu", adapter_schedule_origin="start") == (5000, 25000)
+    assert _schedule("lift_mjx", adapter_schedule_origin="start", adapter_warmup=7) == (7, 959)
+    assert config_lib.LEGACY_VALUES["adapter_schedule_origin"] == "start"
+
+
 def test_gate_formula_and_the_published_values():
     gate = adapter_lib.gate(adapter_lib.AdapterSpec(), jnp.asarray([[-1.0], [0.0], [1.0]]))
     np.testing.assert_allclose(np.asarray(gate)[:, 0], 0.2 / (1 + np.exp(-np.asarray([-7.5, -2.5, 2.5]))), rtol=1e-6)
