@@ -17,7 +17,10 @@ Scales (what departs from the paper is listed in docs/RESULTS.md, "Protocol"):
   cpu    a few hours of the 2-core CPU per experiment: the cpu preset, the authors' settings
          with only budget departures (4 envs, batch 32, UTD 2, 2 x 256 networks), 80,000 env
          steps per run (8 % of Lift's, 4 % of Can's paper budget), 3 seeds, evaluations every
-         20k on 100 reporting + 50 selection episodes.
+         20k on 100 reporting + 50 selection episodes; the published adapter's schedule counted
+         from step 0 (adapter_schedule_origin "start", warm-up and ramp scaled by the initial
+         rollouts: Lift 128 / 959, Can 64 / 320), as every committed cpu-scale run was made, so
+         that they and the seeds still to come of an arm stay one configuration.
   gpu_plain, cpu_plain  the presets before they followed the authors' code, as the committed
          "before" runs were made (configs/presets.py CPU_PLAIN).
   smoke  a few hundred env steps, 1 seed, 4 + 4 episodes: the whole path on a
@@ -288,12 +291,21 @@ SCALES: dict[str, Scale] = {
         # program of 80k env steps ends inside three hours even beside another program, a
         # 3-seed one does not. On the 2-core CPU two one-seed Lift programs side by side ran at 28-30
         # env steps/s each, about 58 in all, where a 3-seed program made 40.8.
+        # The schedule's earlier count from step 0 (adapter_schedule_origin "start"): every cpu-scale
+        # run of the published adapter committed so far was made with it, and the arms still running
+        # (Can's seeds) need their remaining seeds on the same settings.
         Scale(
             "cpu",
             "cpu",
             seeds=3,
             agents_per_program=1,
-            overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100), ("selection_episodes", 50)),
+            overrides=(
+                ("steps", 80_000),
+                ("eval_every", 20_000),
+                ("eval_episodes", 100),
+                ("selection_episodes", 50),
+                ("adapter_schedule_origin", "start"),
+            ),
             budget_fractions=(0.25, 0.5, 1.0),
             reference_steps_per_second=(("lift_mjx", 30.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
             reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),

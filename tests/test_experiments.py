@@ -117,8 +117,15 @@ def test_departures_add_one_earlier_departure_each(tmp_path):
         0.005,
         0,
     )
-    assert faithful == dataclasses.replace(
-        config_lib.resolve("lift_mjx", "cpu", algo="dlsrl", seed=faithful.seed, out=faithful.out, checkpoints=True)
+    # the cpu preset with the schedule's count from step 0, as the scale's committed runs were made
+    assert faithful == config_lib.resolve(
+        "lift_mjx",
+        "cpu",
+        algo="dlsrl",
+        seed=faithful.seed,
+        out=faithful.out,
+        checkpoints=True,
+        adapter_schedule_origin="start",
     )
     added = {
         "dlsrl_prior_kl": {"latent_regulariser": "prior_kl", "target_kl": 1.2},
@@ -148,6 +155,36 @@ def test_departures_add_one_earlier_departure_each(tmp_path):
     }
     assert plain["dlsrl"].steps == 40_000 and plain["dlsrl"].adapter == "plain" and plain["dlsrl"].tau == 0.05
     assert plain["dlsrl_tau"].tau == 0.005
+
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _committed_experiment_folders() -> list[tuple[pathlib.Path, exp_cfg.Experiment, exp_cfg.Scale]]:
+    """results/<experiment>-<scale> folders of the committed runs, with their experiment and scale."""
+    found = []
+    for folder in sorted((ROOT / "results").glob("*-*")):
+        name, _, scale = folder.name.partition("-")
+        if folder.is_dir() and name in exp_cfg.EXPERIMENTS and scale in exp_cfg.SCALES:
+            found.append((folder, exp_cfg.EXPERIMENTS[name], exp_cfg.SCALES[scale]))
+    return found
+
+
+@pytest.mark.skipif(not _committed_experiment_folders(), reason="no committed experiment runs")
+def test_committed_runs_are_the_runs_their_experiments_plan():
+    """Every committed run folder of an experiment stands for the config its command plans now, so
+    the command still skips, resumes and reports it (a change of a scale's settings would orphan it)."""
+    checked = 0
+    for folder, experiment, scale in _committed_experiment_folders():
+        envs = tuple(sorted(p.name for p in folder.iterdir() if p.is_dir()))
+        methods, _ = plan_lib.available_methods(experiment)
+        plan = plan_lib.make_plan(experiment, scale, folder, envs=envs, methods=methods, seeds=scale.seeds, eval_seed=0)
+        for run in plan:
+            if (run.directory / "config.json").exists():
+                saved = io_lib.read_json(run.directory / "config.json").get("identity")
+                assert driver.identity_matches(saved, run.config), run.directory
+                checked += 1
+    assert checked > 0
 
 
 def test_plans_keep_the_seed_groups_already_on_disk(tmp_path):
