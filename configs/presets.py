@@ -19,6 +19,11 @@ CPU preset keeps the minibatch small, the UTD low (with as many distillation
 steps per iteration as updates, DLSRL's ratio of 10 to 10), the networks
 narrow, and uses few envs so that one iteration (N envs x H MJX steps) stays
 short. Its departures from the authors' settings are only these budget ones.
+
+The published adapter's warm-up and ramp follow a preset's budget: resolve() scales the task's
+values by the preset's online chunk transitions over DLSRL's 400,000 (cpu: 80,000 / 4 - 240 x 4
+= 19,040; gpu: the published values), whatever a run's --steps (configs/train.py
+`_scale_adapter_schedule`).
 """
 
 from __future__ import annotations
