@@ -18,9 +18,9 @@ Scales (what departs from the paper is listed in docs/RESULTS.md, "Protocol"):
          with only budget departures (4 envs, batch 32, UTD 2, 2 x 256 networks), 80,000 env
          steps per run (8 % of Lift's, 4 % of Can's paper budget), 3 seeds, evaluations every
          20k on 100 reporting + 50 selection episodes; the published adapter's schedule counted
-         from step 0 (adapter_schedule_origin "start", warm-up and ramp scaled by the initial
-         rollouts: Lift 128 / 959, Can 64 / 320), as every committed cpu-scale run was made, so
-         that they and the seeds still to come of an arm stay one configuration.
+         from the first update and scaled by the online budget (Lift 476 / 3,570).
+  cpu_start  the cpu scale with that schedule counted from step 0 (Lift 128 / 959), as the
+         cpu-scale runs committed before the schedule followed the authors' count were made.
   gpu_plain, cpu_plain  the presets before they followed the authors' code, as the committed
          "before" runs were made (configs/presets.py CPU_PLAIN).
   smoke  a few hundred env steps, 1 seed, 4 + 4 episodes: the whole path on a
@@ -204,7 +204,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             methods=("base", "dlsrl") + _PLAIN_DEPARTURES,
             comparisons=tuple((arm, "dlsrl") for arm in _PLAIN_DEPARTURES),
             # 40k env steps (evaluations at 20k and 40k) halved the cost
-            refused_scales=("gpu", "gpu_plain", "cpu", "smoke"),
+            refused_scales=("gpu", "gpu_plain", "cpu", "cpu_start", "smoke"),
             chooses_settings=True,
             scale_overrides=(("cpu_plain", (("steps", 40_000),)),),
         ),
@@ -233,6 +233,24 @@ class Scale:
     cpu_sized: bool = False  # runs the experiments' cpu_envs by default instead of the paper's tasks
     # TrainConfig fields that change the preset itself, below the algorithm presets (jsrl, dppo)
     preset_values: tuple[tuple[str, object], ...] = ()
+
+
+# One seed per program (fig7: one seed x its 4 lambda_inj values): a program is the unit that
+# resumes, and its checkpoints live on one machine's disk (ignored by git); a one-seed Lift
+# program of 80k env steps ends inside three hours even beside another program, a
+# 3-seed one does not. On the 2-core CPU two one-seed Lift programs side by side ran at 28-30
+# env steps/s each, about 58 in all, where a 3-seed program made 40.8.
+_CPU = Scale(
+    "cpu",
+    "cpu",
+    seeds=3,
+    agents_per_program=1,
+    overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100), ("selection_episodes", 50)),
+    budget_fractions=(0.25, 0.5, 1.0),
+    reference_steps_per_second=(("lift_mjx", 30.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
+    reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),
+    cpu_sized=True,
+)
 
 
 SCALES: dict[str, Scale] = {
@@ -286,31 +304,14 @@ SCALES: dict[str, Scale] = {
             ),
             budget_fractions=(0.25, 0.5, 1.0),
         ),
-        # One seed per program (fig7: one seed x its 4 lambda_inj values): a program is the unit that
-        # resumes, and its checkpoints live on one machine's disk (ignored by git); a one-seed Lift
-        # program of 80k env steps ends inside three hours even beside another program, a
-        # 3-seed one does not. On the 2-core CPU two one-seed Lift programs side by side ran at 28-30
-        # env steps/s each, about 58 in all, where a 3-seed program made 40.8.
-        # The schedule's earlier count from step 0 (adapter_schedule_origin "start"): every cpu-scale
-        # run of the published adapter committed so far was made with it, and the arms still running
-        # (Can's seeds) need their remaining seeds on the same settings.
-        Scale(
-            "cpu",
-            "cpu",
-            seeds=3,
-            agents_per_program=1,
-            overrides=(
-                ("steps", 80_000),
-                ("eval_every", 20_000),
-                ("eval_episodes", 100),
-                ("selection_episodes", 50),
-                ("adapter_schedule_origin", "start"),
-            ),
-            budget_fractions=(0.25, 0.5, 1.0),
-            reference_steps_per_second=(("lift_mjx", 30.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
-            reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),
-            cpu_sized=True,
-        ),
+        _CPU,
+        # The cpu scale with the published adapter's schedule counted from step 0, the initial
+        # rollouts included (adapter_schedule_origin "start"; warm-up and ramp scaled by the initial
+        # rollouts: Lift 128 / 959, Can 64 / 320), as the cpu-scale runs of the authors' settings
+        # committed before the schedule followed the authors' count were made: they still resume
+        # and report here (results/*-cpu_start). Runs without the adapter (base, dsrl) are the
+        # same at both scales.
+        dataclasses.replace(_CPU, name="cpu_start", overrides=_CPU.overrides + (("adapter_schedule_origin", "start"),)),
         # The cpu preset before it followed the authors' code (configs/presets.py CPU_PLAIN): every
         # cpu-scale run committed before that was made here, and still resumes and reports here.
         Scale(
