@@ -276,6 +276,9 @@ SCALES: dict[str, Scale] = {
                 ("selection_episodes", 20),
             ),
             budget_fractions=(1 / 3, 2 / 3, 1.0),
+            # Can: measured on an H100, a 4-agent DSRL-NA program, 3.6M env steps in 1,414 s with
+            # compilation and evaluations (results/fig4-gpu); Lift and Square not measured yet
+            reference_steps_per_second=(("can_mjx", 2_546.0),),
         ),
         # The gpu preset before it followed DLSRL's configs, as its committed Can run was made
         # (results/fig4-gpu_plain): DSRL's UTD 20 and 2M env steps, lambda_inj 0.06, noise bound 2.5.

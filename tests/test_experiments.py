@@ -80,7 +80,10 @@ def test_plans_group_seeds_and_skip_missing_algorithms(tmp_path):
         seeds=5,
         eval_seed=0,
     )
-    assert len(gpu) == 1 and gpu[0].num_agents == 20 and gpu[0].config.num_envs == 50
+    # the gpu scale's 4 agents per program: one seed's four lambda_inj values each, truncated to
+    # what one device session holds
+    assert [r.num_agents for r in gpu] == [4] * 5 and gpu[0].config.num_envs == 50
+    assert gpu[0].config.steps == exp_cfg.GPU_SESSION_STEPS and gpu[0].work == 4 * exp_cfg.GPU_SESSION_STEPS
     assert plan_lib.seed_groups(5, 1, 2) == [(0, 1), (2, 3), (4,)]
     ok, missing = plan_lib.available_methods(exp_cfg.EXPERIMENTS["fig4"])
     assert ok == ["base", "dsrl", "dlsrl", "jsrl", "dppo"] and missing == []  # train.py has them all
