@@ -19,9 +19,10 @@
 #   for TRAIN_TIMEOUT seconds (default 540) in DIR (default /tmp/gpu_runs/$EXP-$SCALE: outside the
 #   carried tree, so it stays while the machine is warm and the same command within the machine's
 #   30 s idle window resumes from the runs' last checkpoints, written at every evaluation; XLA's
-#   compile cache, ~/.cache/dlsrl_jax/xla, stays likewise). A tracked DIR (results/<EXP>-<SCALE>)
-#   travels with the tree instead, so a call on a fresh machine skips the runs an earlier call
-#   finished and brought back. Then --report redraws the tables and figure; returns
+#   compile cache, ~/.cache/dlsrl_jax/xla, stays likewise). A fresh machine first copies the
+#   committed results/<EXP>-<SCALE> into DIR, so a later session's first call skips the runs that
+#   earlier sessions finished and committed and runs the next unfinished seed group; untar each
+#   call's experiment.tar into results/ and commit it. Then --report redraws the tables and figure; returns
 #   experiment_<i>.log, experiment.tar (metrics.jsonl, timings.jsonl, config.json, summaries,
 #   tables, figure; no checkpoints: they hold the replay buffers, about 146 MB per gpu-scale Can
 #   agent, over the 64 MiB a call carries, so on a fresh machine an unfinished run restarts from
@@ -150,6 +151,11 @@ run_experiment() {
   for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
   [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
   [ -n "${AGENTS:-}" ] && ARGS+=(--agents-per-program=$AGENTS)
+  # A fresh machine starts DIR from the committed results/<EXP>-<SCALE>, so the runs an earlier
+  # session finished and committed are skipped and the next unfinished one (the next seed group) runs.
+  if [ ! -d "$DIR" ] && [ -d "results/$EXP-$SCALE" ] && [ "$DIR" != "results/$EXP-$SCALE" ]; then
+    mkdir -p "$(dirname "$DIR")" && cp -r "results/$EXP-$SCALE" "$DIR" && echo "started $DIR from results/$EXP-$SCALE"
+  fi
   mkdir -p "$DIR"
   # the training stops by TRAIN_TIMEOUT or 45 s before CALL_LIMIT (the report and the packing)
   local T=$(cap ${TRAIN_TIMEOUT:-540} 45) n=${PARALLEL:-1} i pids=()

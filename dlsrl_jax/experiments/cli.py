@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds",
         type=int,
         default=None,
-        help="training seeds 0..N-1 per method, in [1, 100] (default: the scale's, gpu 5, cpu 3, smoke 1)",
+        help="training seeds 0..N-1 per method, in [1, 100] (default: the scale's, gpu 4, cpu 3, smoke 1)",
     )
     p.add_argument(
         "--env",
