@@ -188,6 +188,7 @@ class RunResult:
     compile_counts: dict[str, int]
     wall_time: float
     env_steps_per_second: float  # all agents together, training intervals incl. evaluation
+    intervals_left: int = 0  # training intervals not run (a stop at `deadline`); 0 when the run is done
 
 
 def run_setup(
@@ -218,6 +219,7 @@ def run_training(
     stop_after_intervals: int | None = None,
     placement: distributed.Placement | None = None,
     on_interval: Callable[[int], None] | None = None,
+    deadline: float | None = None,
 ) -> RunResult:
     """Train every agent of `cfg`, writing each run folder; see io.py for the layout.
 
@@ -232,6 +234,11 @@ def run_training(
     on_interval: called with the env steps per agent done so far, at the start,
     about 20 times inside every interval and after it (an experiment's progress
     bar; dlsrl_jax/progress.py). Progress changes no number.
+    deadline: a time.time() by which this call should end. Before each training interval
+    after its first, the run stops (its last checkpoint written, resumable) if the interval
+    would end past it at the previous interval's duration, so a caller with a time limit
+    stops at an evaluation instead of being killed inside an interval; `intervals_left`
+    says how many remain.
     """
     out_dir = pathlib.Path(out_dir)
     shown = progress_lib.RunProgress(progress, on_interval)
@@ -254,9 +261,9 @@ def run_training(
     )
     stop = n_intervals if stop_after_intervals is None else min(n_intervals, done_intervals + stop_after_intervals)
     try:
-        states, train_seconds, train_steps = _train_intervals(
+        states, train_seconds, train_steps, intervals_run = _train_intervals(
             cfg, agents, programs, (states, hp, gen_params, episodes), rows, best, latest,
-            range(done_intervals, stop), time_offset - start, shown,
+            range(done_intervals, stop), time_offset - start, shown, deadline,
         )  # fmt: skip
     finally:
         shown.close()
@@ -272,29 +279,34 @@ def run_training(
         },
         wall_time=time.time() - start,
         env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"),
+        intervals_left=n_intervals - done_intervals - intervals_run,
     )
 
 
-def _train_intervals(cfg, agents, programs, args, rows, best, latest, intervals: range, wall_offset, shown):
-    """The training intervals `intervals` of a run, each with its evaluation, rows and checkpoints;
-    returns (states, seconds spent, env steps of all agents done)."""
+def _train_intervals(cfg, agents, programs, args, rows, best, latest, intervals: range, wall_offset, shown, deadline):
+    """The training intervals `intervals` of a run, each with its evaluation, rows and checkpoints,
+    stopping early before one that would end past `deadline` (run_training); returns (states,
+    seconds spent, env steps of all agents done, intervals run)."""
     states, hp, gen_params, episodes = args
     steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
-    seconds = 0.0
+    seconds, done, dt = 0.0, 0, None
     for interval in intervals:
+        if deadline is not None and dt is not None and time.time() + dt > deadline:
+            shown.say(f"stopping before interval {interval + 1}: it would end past the deadline; --resume continues")
+            break
         t0 = time.time()
         states = _train_and_record(
             cfg, agents, programs, (states, hp, gen_params, episodes), rows, best, latest, interval, wall_offset
         )
         dt = time.time() - t0
-        seconds += dt
+        seconds, done = seconds + dt, done + 1
         succ = np.asarray([rows[a.name][-1]["success_rate"] for a in agents])
         shown.interval_done(
             (interval + 1) * steps_per_interval,
             sps=f"{steps_per_interval * len(agents) / dt:.0f}",
             success=f"{100 * succ.mean():.0f}%",
         )
-    return states, seconds, len(intervals) * steps_per_interval * len(agents)
+    return states, seconds, done * steps_per_interval * len(agents), done
 
 
 def _evaluate_base(cfg: TrainConfig, agents: list[AgentRun], programs, args, shown, start: float):

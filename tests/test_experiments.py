@@ -453,6 +453,30 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     assert json.loads((out / "experiment.json").read_text())["methods"] == ["base", "dlsrl"]
 
 
+def test_a_time_limit_stops_at_an_evaluation_and_the_same_command_continues(tiny_scale, tmp_path, capsys):
+    """--time-limit: the run in progress stops after the interval that passes the limit (its first
+    always runs), stays resumable and is not marked done, no later run starts; the same command
+    without a limit continues it to the same rows an uninterrupted run writes."""
+    out = tmp_path / "fig4"
+    argv = ["fig4", "--scale=tiny", "--env=lift_mjx", "--methods=base,dlsrl", f"--out={out}", "--no-progress"]
+    assert cli.main(argv + ["--time-limit=0.001"], loaders=TOY) == 0
+    printed = capsys.readouterr().out
+    assert "dlsrl seed 0: stopped at its last evaluation before the time limit" in printed
+    assert "dlsrl seed 1" not in printed.split("stopped at its last evaluation")[-1]
+    plan = cli.make_plan(cli.setup_from_args(cli.build_parser().parse_args(argv)))
+    seed0, seed1 = plan[1], plan[2]
+    assert plan_lib.run_status(seed0) == "resume" and not (seed0.directory / plan_lib.DONE_FILE).exists()
+    assert not seed1.directory.exists()
+    (agent,) = driver.enumerate_agents(seed0.config, seed0.directory)
+    assert [r["env_steps"] for r in io_lib.read_metrics(agent.directory / "metrics.jsonl")] == [0, 32]
+    assert cli.main(argv, loaders=TOY) == 0
+    assert "dlsrl seed 0: resumed" in capsys.readouterr().out
+    for run in plan[1:]:
+        assert plan_lib.run_status(run) == "done"
+        (agent,) = driver.enumerate_agents(run.config, run.directory)
+        assert [r["env_steps"] for r in io_lib.read_metrics(agent.directory / "metrics.jsonl")] == [0, 32, 64, 96]
+
+
 def test_bad_commands_are_clear_errors(capsys):
     for argv, message in (
         (

@@ -159,6 +159,9 @@ run_experiment() {
   mkdir -p "$DIR"
   # the training stops by TRAIN_TIMEOUT or 45 s before CALL_LIMIT (the report and the packing)
   local T=$(cap ${TRAIN_TIMEOUT:-540} 45) n=${PARALLEL:-1} i pids=()
+  # the runs stop at the last evaluation that ends in time (--time-limit, counted once python has
+  # started: 15 s of slack for its imports); the timeout only backs it up
+  ARGS+=(--time-limit=$((T - 15)))
   for i in $(seq 1 $n); do
     [ $i -gt 1 ] && sleep 2  # the first takes the first run's lock; each next one takes the next run
     XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-$(python3 -c "print(min(0.75, 0.9 / $n))")} \

@@ -23,6 +23,7 @@ import argparse
 import dataclasses
 import pathlib
 import sys
+import time
 
 from configs import experiments as exp_cfg
 from configs import tasks as tasks_lib
@@ -108,6 +109,14 @@ def build_parser() -> argparse.ArgumentParser:
         + str(DEFAULT_COMPILE_CACHE)
         + "; 'none' sets no folder (one already configured stays) (default: %(default)s)",
     )
+    p.add_argument(
+        "--time-limit",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="stop by this many seconds after the start, at the last evaluation that ends in time (the run "
+        "stays resumable; no later run starts), in (0, 10^7] (default: no limit)",
+    )
     p.add_argument("--plan", action="store_true", help="print the runs and their state; run nothing")
     p.add_argument("--report", action="store_true", help="redraw the tables and figure; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -156,6 +165,8 @@ def setup_from_args(args: argparse.Namespace) -> Setup:
     _in_range("--seeds", args.seeds, 1, 100)
     _in_range("--eval-seed", args.eval_seed, 0, 2**31 - 1)
     _in_range("--agents-per-program", args.agents_per_program, 1, 4096)
+    if args.time_limit is not None and not 0 < args.time_limit <= 1e7:
+        raise ValueError(f"--time-limit={args.time_limit:g} is out of range: allowed (0, 10^7] seconds")
     envs = tuple(e.strip() for spec in (args.env or []) for e in spec.split(",") if e.strip())
     for e in envs:
         _choose(e, tasks_lib.TASKS, "task (--env)")
@@ -252,6 +263,7 @@ def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
 
 
 def main(argv: list[str] | None = None, loaders: runner.Loaders | None = None) -> int:
+    started = time.time()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -271,7 +283,8 @@ def main(argv: list[str] | None = None, loaders: runner.Loaders | None = None) -
         except ValueError as err:
             parser.error(str(err))
         write_manifest(setup, plan, argv)
-        runner.run_plan(plan, loaders or runner.default_loaders(), progress=not args.no_progress)
+        deadline = None if args.time_limit is None else started + args.time_limit
+        runner.run_plan(plan, loaders or runner.default_loaders(), progress=not args.no_progress, deadline=deadline)
     paths = outputs.write_outputs(setup.experiment, setup.scale, plan, setup.out, setup.eval_seed)
     for what, path in paths.items():
         print(f"{what}: {path}")

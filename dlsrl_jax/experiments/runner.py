@@ -143,17 +143,18 @@ class Progress:
         self.bar.close()
 
 
-def execute_run(run: PlannedRun, loaders: Loaders, progress: Progress) -> str:
+def execute_run(run: PlannedRun, loaders: Loaders, progress: Progress, deadline: float | None = None) -> str:
     """Run (or continue) one run to its end under its lock.
 
     'skipped' when it was done already, 'busy' when another live process
-    holds its lock (another experiment command is running it).
+    holds its lock (another experiment command is running it), 'paused' when it
+    stopped at an evaluation before `deadline` (driver.run_training) with intervals left.
     """
     with lock_lib.held(run.directory) as ok:
-        return _execute_locked(run, loaders, progress) if ok else "busy"
+        return _execute_locked(run, loaders, progress, deadline) if ok else "busy"
 
 
-def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress) -> str:
+def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress, deadline: float | None) -> str:
     status = plan_lib.run_status(run)
     if status == "done":
         return "skipped"
@@ -162,8 +163,16 @@ def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress) -> st
     cfg = dataclasses.replace(run.config, resume=status == "resume")
     progress.start(run)
     result = driver.run_training(
-        cfg, loaders.env(run.env), loaders.policy(cfg), run.directory, progress=False, on_interval=progress.callback
+        cfg,
+        loaders.env(run.env),
+        loaders.policy(cfg),
+        run.directory,
+        progress=False,
+        on_interval=progress.callback,
+        deadline=deadline,
     )
+    if result.intervals_left:
+        return "paused"
     progress.finish(run)
     wall = max(rows[-1]["wall_time"] for rows in result.rows.values())
     plan_lib.mark_done(run, wall)
@@ -171,9 +180,16 @@ def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress) -> st
 
 
 def run_plan(
-    plan: list[PlannedRun], loaders: Loaders, *, progress: bool = True, log: Callable[[str], None] = print
+    plan: list[PlannedRun],
+    loaders: Loaders,
+    *,
+    progress: bool = True,
+    log: Callable[[str], None] = print,
+    deadline: float | None = None,
 ) -> dict[str, str]:
-    """Every run of the plan in order; returns run label -> 'skipped' / 'resumed' / 'ran' / 'busy'."""
+    """Every run of the plan in order; returns run label -> 'skipped' / 'resumed' / 'ran' / 'busy' /
+    'paused'. With a `deadline` (a time.time()), a run stops at the evaluation before it would pass
+    it ('paused', resumable) and no later run starts."""
     bar = Progress(plan, progress, log)
     outcome: dict[str, str] = {}
     try:
@@ -184,7 +200,13 @@ def run_plan(
                     f"[{i + 1}/{len(plan)}] {run.label}: starting; its first evaluation and interval compile "
                     "their programs first (minutes on a CPU, unless the compile cache has them)"
                 )
-            outcome[run.label] = execute_run(run, loaders, bar)
+            outcome[run.label] = execute_run(run, loaders, bar, deadline)
+            if outcome[run.label] == "paused":
+                log(
+                    f"[{i + 1}/{len(plan)}] {run.label}: stopped at its last evaluation before the time limit; "
+                    "give the same command again to continue from its checkpoint"
+                )
+                break
             if outcome[run.label] == "busy":
                 log(
                     f"[{i + 1}/{len(plan)}] {run.label}: another process is running it "
