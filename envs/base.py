@@ -22,16 +22,34 @@ the last forward pass (one substep old).
 from __future__ import annotations
 
 import abc
+import contextlib
+import io
+import sys
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
-from brax.envs.base import Env, State
-from mujoco import mjx
 
-from envs import rotations as rot
-from envs import scene
+def _import_mjx_quietly():
+    """Import mujoco.mjx without the two "Failed to import warp" lines it prints when the optional
+    Warp backend is not installed (this project uses MJX's JAX implementation); anything else it
+    prints is passed on."""
+    captured = io.StringIO()
+    with contextlib.redirect_stdout(captured):
+        import mujoco.mjx  # noqa: F401
+    for line in captured.getvalue().splitlines():
+        if not line.startswith(("Failed to import warp:", "Failed to import mujoco_warp:")):
+            print(line, file=sys.stdout)
+
+
+_import_mjx_quietly()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from brax.envs.base import Env, State  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+from envs import rotations as rot  # noqa: E402
+from envs import scene  # noqa: E402
 
 MAX_DPOS = 0.05  # m per control step
 MAX_DROT = 0.5  # rad per control step
