@@ -120,15 +120,22 @@ def test_departures_add_one_earlier_departure_each(tmp_path):
         0.005,
         0,
     )
-    # the cpu preset with the schedule's count from step 0, as the scale's committed runs were made
+    # the cpu preset as train.py resolves it (the schedule counted from the first update)
     assert faithful == config_lib.resolve(
-        "lift_mjx",
-        "cpu",
-        algo="dlsrl",
-        seed=faithful.seed,
-        out=faithful.out,
-        checkpoints=True,
-        adapter_schedule_origin="start",
+        "lift_mjx", "cpu", algo="dlsrl", seed=faithful.seed, out=faithful.out, checkpoints=True
+    )
+    # cpu_start: the same with the schedule's count from step 0, as its committed runs were made
+    start = plan_lib.make_plan(
+        experiment, exp_cfg.SCALES["cpu_start"], tmp_path, envs=("lift_mjx",), methods=["dlsrl"], seeds=1, eval_seed=0
+    )[0].config
+    assert start == config_lib.resolve(
+        "lift_mjx", "cpu", algo="dlsrl", seed=0, out=start.out, checkpoints=True, adapter_schedule_origin="start"
+    )
+    assert (start.adapter_warmup, start.adapter_ramp, faithful.adapter_warmup, faithful.adapter_ramp) == (
+        128,
+        959,
+        476,
+        3570,
     )
     added = {
         "dlsrl_prior_kl": {"latent_regulariser": "prior_kl", "target_kl": 1.2},
@@ -483,7 +490,10 @@ def test_bad_commands_are_clear_errors(capsys):
             ["fig5"],
             "unknown experiment 'fig5'; allowed: ['departures', 'departures_plain', 'fig4', 'fig6', 'fig7', 'table1']",
         ),
-        (["departures", "--scale=gpu"], "departures does not run at --scale=gpu; allowed: ['cpu', 'smoke']"),
+        (
+            ["departures", "--scale=gpu"],
+            "departures does not run at --scale=gpu; allowed: ['cpu', 'cpu_start', 'smoke']",
+        ),
         (["fig4", "--scale=tpu"], "unknown scale 'tpu'"),
         (["fig4", "--seeds=0"], "--seeds=0 is out of range: allowed [1, 100]"),
         (["fig4", "--env=kitchen"], "unknown task (--env) 'kitchen'"),
