@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import pathlib
+import shlex
 import sys
 
 from configs import presets as presets_lib
@@ -114,6 +115,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
+        # a prefix (--lambda for --lambda-inj) would change its meaning as flags are added
+        allow_abbrev=False,
         epilog="Per-task defaults (discount, UTD, initial rollout iterations, steps at gpu scale): "
         + "; ".join(
             f"{k}: gamma={t.discount}, utd={t.utd}, init={t.initial_rollout_iterations}, steps={t.steps}"
@@ -201,6 +204,13 @@ def config_from_args(args: argparse.Namespace) -> config_lib.TrainConfig:
             value = s.from_flag(value)
         overrides[name] = value
     env, preset = overrides.pop("env"), overrides.pop("preset")
+    for name, _ in overrides["sweep"]:
+        if overrides.get(name) is not None:
+            flag = flag_of(name, config_lib.SETTINGS[name])
+            raise ValueError(
+                f"{flag}={overrides[name]} and --sweep {name}=... both set {name}; the sweep's values would "
+                f"replace the flag's: give one of them"
+            )
     return config_lib.resolve(env, preset, **overrides)
 
 
@@ -224,34 +234,74 @@ def load_base_policy(cfg: config_lib.TrainConfig):
     return driver.load_base_policy(cfg)
 
 
-def best_row(rows: list[dict]) -> dict | None:
-    """The evaluation `checkpoints/best` holds: the first with the highest selection success (driver._save_if_best)."""
-    best = None
-    for row in rows[1:]:
-        score = row.get("selection_success_rate")
-        if score is not None and (best is None or score > best["selection_success_rate"]):
-            best = row
-    return best
+def planned_steps_text(cfg: config_lib.TrainConfig, horizon: int) -> str:
+    """The env steps the run will do (per agent, whole evaluation intervals), as the start line says them."""
+    if cfg.algo == "base":
+        return "the base policy's evaluation only (--algo=base)"
+    per = cfg.iterations_per_interval(horizon) * cfg.chunk_env_steps(horizon)
+    n = cfg.num_intervals(horizon)
+    text = f"{n * per:,} env steps per agent ({n} intervals of {per:,}, each ending in an evaluation"
+    if n * per != cfg.steps:
+        text += f"; --steps={cfg.steps:,} rounded up to whole intervals"
+    return text + ")"
 
 
-def closing_line(cfg: config_lib.TrainConfig, agent, rows: list[dict], wall_time: float) -> str:
-    """One agent's result: the base policy, the final policy and checkpoints/best, each on the reporting episodes."""
-    base, final = rows[0]["success_rate"], rows[-1]["success_rate"]
-    text = (
-        f"{agent.name}: base {100 * base:.0f}% -> final {100 * final:.0f}% on {cfg.eval_episodes} reporting "
-        f"episodes (eval seed {cfg.eval_seed}), {rows[-1]['env_steps']} env steps"
+def resume_command(argv: list[str], out: pathlib.Path) -> str:
+    """The command that continues this run: its own flags with --resume and --out=<its folder>."""
+    kept, skip = [], False
+    for token in argv:
+        if skip or token == "--resume" or token.startswith("--out="):
+            skip = False
+            continue
+        skip = token == "--out"
+        if not skip:
+            kept.append(token)
+    return shlex.join(["python", "train.py", *kept, "--resume", f"--out={out}"])
+
+
+def stopped_text(cfg: config_lib.TrainConfig, out: pathlib.Path, argv: list[str], env_steps: int | None) -> str:
+    """What a run stopped by Ctrl-C left, and how to continue it. env_steps: what the folder
+    holds per agent (None: stopped at once, the folder holds its last checkpoint)."""
+    if not (out / "config.json").exists():
+        return "stopped before the run wrote anything; there is nothing to resume"
+    if env_steps and not cfg.checkpoints:
+        return f"stopped at {env_steps:,} env steps per agent; {out} has no checkpoints (--no-checkpoints) to resume"
+    if env_steps is None:
+        held = "what it saved last (its last checkpoint, or none yet)"
+    elif env_steps == 0:
+        held = "the base policy's evaluation, no training yet"
+    else:
+        held = f"{env_steps:,} env steps per agent"
+    return f"stopped: {out} holds {held}; continue the run with: {resume_command(argv, out)}"
+
+
+def _train(cfg: config_lib.TrainConfig, out: pathlib.Path, args: argparse.Namespace, say, stop):
+    """Load the base policy and the env, then train (driver.run_training); the result."""
+    from dlsrl_jax import compile_cache, distributed, driver
+
+    cache = compile_cache.use_compile_cache(args.compile_cache)
+    policy = load_base_policy(cfg)
+    config_lib.parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
+    say(
+        f"{cfg.algo} on {cfg.env}, {planned_steps_text(cfg, policy.horizon)}, {cfg.seeds} seed(s); run folder "
+        f"{out}; compile cache {cache or 'off'}"
     )
-    best = best_row(rows)
-    if best is not None:
-        text += (
-            f"; checkpoints/best (chosen on {cfg.selection_episodes} selection episodes: "
-            f"{100 * best['selection_success_rate']:.0f}% at {best['env_steps']} env steps) "
-            f"{100 * best['success_rate']:.0f}% on the reporting ones"
-        )
-    return text + f", {wall_time:.0f} s -> {agent.directory}"
+    say(f"loaded the frozen {cfg.generator} base policy; building the {cfg.env} model ...")
+    import envs
+
+    env = envs.make(cfg.env)
+    num_agents = len(driver.enumerate_agents(cfg, pathlib.Path(out)))
+    placement = distributed.plan_placement(num_agents, cfg.num_envs, devices=args.devices or None, layout=args.shard)
+    return driver.run_training(cfg, env, policy, out, progress=not args.no_progress, placement=placement, stop=stop)
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Validate the flags (exit 2 on a bad one), train, print each agent's closing line.
+
+    Exit status: 0 done; 2 a bad flag, base policy or run folder (one line on stderr); 130
+    stopped by Ctrl-C (dlsrl_jax/interrupt.py), with the command that continues the run.
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -269,45 +319,21 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(err))
     distributed.initialize(cluster)
 
-    from dlsrl_jax import compile_cache, generator
+    from dlsrl_jax import generator, interrupt, run_summary
 
     say = (lambda text: None) if args.no_progress else (lambda text: print(text, file=sys.stderr, flush=True))
     try:
-        cache = compile_cache.use_compile_cache(args.compile_cache)
-        say(
-            f"{cfg.algo} on {cfg.env}, {cfg.steps:,} env steps, {cfg.seeds} seed(s); run folder {out}; "
-            f"compile cache {cache or 'off'}"
-        )
-        say(f"loading the frozen {cfg.generator} base policy and building the {cfg.env} model ...")
-        policy = load_base_policy(cfg)
-        config_lib.parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
-    except (generator.CheckpointError, ValueError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    import envs
-
-    try:
-        env = envs.make(cfg.env)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-
-    from dlsrl_jax import driver
-
-    try:
-        num_agents = len(driver.enumerate_agents(cfg, pathlib.Path(out)))
-        placement = distributed.plan_placement(
-            num_agents, cfg.num_envs, devices=args.devices or None, layout=args.shard
-        )
-        result = driver.run_training(cfg, env, policy, out, progress=not args.no_progress, placement=placement)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    except (FileExistsError, driver.ResumeMismatchError) as err:
+        with interrupt.SafeStop(lambda: stopped_text(cfg, out, argv, None)) as stop:
+            result = _train(cfg, out, args, say, stop)
+    except interrupt.RunInterrupted as stopped:
+        print(stopped_text(cfg, out, argv, stopped.env_steps), file=sys.stderr)
+        return interrupt.EXIT_STATUS
+    # a bad run folder (driver.ResumeMismatchError and every run_folder.RunFolderError) is a ValueError
+    except (generator.CheckpointError, FileExistsError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     for a in result.agents:
-        print(closing_line(cfg, a, result.rows[a.name], result.wall_time))
+        print(run_summary.closing_line(a.name, a.directory, result.rows[a.name], cfg.selection_episodes, cfg.eval_seed))
     print(f"throughput: {result.env_steps_per_second:.0f} env steps/s (all agents, incl. evaluation)")
     return 0
 

@@ -58,7 +58,7 @@ def _check_path(name: str, value) -> None:
 
 
 def _check_sweep(name: str, grid) -> None:
-    """Every value of a --sweep grid within its hyperparameter's range."""
+    """Every value of a --sweep grid within its hyperparameter's range, and each value once."""
     for hp, vals in grid:
         if hp not in FLOAT_HPARAMS:
             raise ValueError(
@@ -67,6 +67,17 @@ def _check_sweep(name: str, grid) -> None:
         (lo, hi), _ = FLOAT_HPARAMS[hp]
         for v in vals:
             settings_lib.check_range(f"--sweep {hp}", v, lo, hi)
+        _check_distinct(hp, vals)
+
+
+def _check_distinct(hp: str, vals) -> None:
+    """ValueError for a sweep value given twice: its two agents (one setting, one seed) would write
+    one folder, each metrics row twice."""
+    seen = set()
+    for v in vals:
+        if float(v) in seen:
+            raise ValueError(f"--sweep {hp}: the value {v!r} is given twice; give each value once")
+        seen.add(float(v))
 
 
 def _float(default: float, lo: float, hi: float, help: str, **kw) -> Any:
@@ -751,6 +762,11 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise ValueError(f"buffer_size={cfg.buffer_size} must hold at least one iteration (num_envs={cfg.num_envs})")
     if cfg.algo == "base" and cfg.sweep:
         raise ValueError("--algo=base evaluates the frozen policy only; --sweep has nothing to sweep")
+    if cfg.algo not in ("base", "dppo") and cfg.batch_size > cfg.buffer_size:
+        raise ValueError(
+            f"batch_size={cfg.batch_size} is more than the replay buffer holds (buffer_size={cfg.buffer_size}); "
+            "allowed: at most buffer_size"
+        )
     validate_dppo(cfg)
     return cfg
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import pathlib
 import sys
 import time
@@ -30,7 +31,7 @@ import numpy as np
 
 from configs import train as config_lib
 from configs.train import INJECTING_ALGOS, TrainConfig
-from dlsrl_jax import distributed, generator, provenance
+from dlsrl_jax import distributed, generator, interrupt, provenance, run_folder, run_summary
 from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import loop as loop_lib
@@ -43,8 +44,8 @@ class NonFiniteLossError(FloatingPointError):
     """A loss became NaN/inf; raised on the host at the end of the interval."""
 
 
-class ResumeMismatchError(ValueError):
-    """--resume of a run folder made with other settings."""
+# --resume of a run folder made with other settings (a RunFolderError, so a ValueError)
+ResumeMismatchError = run_folder.ResumeMismatchError
 
 
 @dataclasses.dataclass(frozen=True)
@@ -218,6 +219,7 @@ def run_training(
     stop_after_intervals: int | None = None,
     placement: distributed.Placement | None = None,
     on_interval: Callable[[int], None] | None = None,
+    stop: interrupt.SafeStop | None = None,
 ) -> RunResult:
     """Train every agent of `cfg`, writing each run folder; see io.py for the layout.
 
@@ -232,73 +234,112 @@ def run_training(
     on_interval: called with the env steps per agent done so far, at the start,
     about 20 times inside every interval and after it (an experiment's progress
     bar; dlsrl_jax/progress.py). Progress changes no number.
+    stop: Ctrl-C handling (dlsrl_jax/interrupt.py): the run raises RunInterrupted
+    at the first safe point after one; None: Python's own KeyboardInterrupt.
     """
-    out_dir = pathlib.Path(out_dir)
+    out_dir, stop = pathlib.Path(out_dir), stop or interrupt.NeverStops()
+    stop.check(None)  # a Ctrl-C while the env and policy loaded: nothing written yet
     shown = progress_lib.RunProgress(progress, on_interval)
     agents, hp, programs, episodes = run_setup(cfg, env, policy, out_dir, shown.ticks, shown.shown)
     n_intervals = 0 if cfg.algo == "base" else cfg.num_intervals(policy.horizon)
     steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
-    latest = out_dir / "checkpoints" / "latest"
     start = time.time()
-    resumed = _check_run_folder(cfg, agents, out_dir, latest)
-    _write_run_configs(cfg, agents, out_dir, policy, _versions_record(out_dir, resumed))
-    states, done_intervals, best, time_offset, rows = _initial_state(programs, agents, hp, latest, resumed)
+    run, point = _open_run_folder(cfg, agents, programs, policy, out_dir, n_intervals * steps_per_interval, stop)
+    states, done_intervals, best, time_offset, rows = _initial_state(run, hp, point)
     states, hp, gen_params, episodes = place_arguments(placement, states, hp, policy.params, episodes)
-    if not resumed:
-        rows = _evaluate_base(cfg, agents, programs, (states, hp, gen_params, episodes), shown, start)
+    if rows is None:
+        rows = _evaluate_base(run, (states, hp, gen_params, episodes), shown, start)
+    run.stop.check(done_intervals * steps_per_interval)
     shown.start_training(
         n_intervals * steps_per_interval,
         done_intervals * steps_per_interval,
         programs.env_steps_per_iteration,
         f"{cfg.algo} {cfg.env} x{len(agents)}",
     )
-    stop = n_intervals if stop_after_intervals is None else min(n_intervals, done_intervals + stop_after_intervals)
+    stop_at = n_intervals if stop_after_intervals is None else min(n_intervals, done_intervals + stop_after_intervals)
     try:
         states, train_seconds, train_steps = _train_intervals(
-            cfg, agents, programs, (states, hp, gen_params, episodes), rows, best, latest,
-            range(done_intervals, stop), time_offset - start, shown,
+            run, (states, hp, gen_params, episodes), rows, best, range(done_intervals, stop_at), time_offset - start,
+            shown,
         )  # fmt: skip
     finally:
         shown.close()
-
+    _write_summaries(run, rows)
     if len(agents) > 1:
         write_sweep_summary(cfg, agents, rows, out_dir)
-    return RunResult(
-        agents=agents,
-        rows=rows,
-        compile_counts={
-            "train_interval": programs.train_interval._cache_size(),
-            "evaluate": programs.evaluate._cache_size(),
-        },
-        wall_time=time.time() - start,
-        env_steps_per_second=train_steps / train_seconds if train_seconds else float("nan"),
+    compiles = {"train_interval": programs.train_interval._cache_size(), "evaluate": programs.evaluate._cache_size()}
+    sps = train_steps / train_seconds if train_seconds else float("nan")
+    return RunResult(agents, rows, compiles, wall_time=time.time() - start, env_steps_per_second=sps)
+
+
+def _open_run_folder(cfg, agents, programs, policy, out_dir: pathlib.Path, planned_env_steps: int, stop):
+    """(the run's fixed parts, where it resumes or None): the folder checked (`_check_run_folder`,
+    before anything compiles) and its config.json files written."""
+    latest = out_dir / "checkpoints" / "latest"
+    point = _check_run_folder(cfg, agents, out_dir, latest)
+    versions = _versions_record(out_dir, point is not None)
+    run = _Run(cfg, agents, programs, latest, _summary_facts(cfg, planned_env_steps, versions), stop)
+    with run.stop.writing():
+        _write_run_configs(cfg, agents, out_dir, policy, versions)
+    return run, point
+
+
+@dataclasses.dataclass(frozen=True)
+class _Run:
+    """What the host loop of one run holds fixed: its config, agents, programs, checkpoint path,
+    what its summaries say beside the rows, and its Ctrl-C handling."""
+
+    cfg: TrainConfig
+    agents: list[AgentRun]
+    programs: Any
+    latest: pathlib.Path
+    facts: run_summary.RunFacts
+    stop: interrupt.SafeStop
+
+
+def _summary_facts(cfg: TrainConfig, planned_env_steps: int, versions: list[dict]) -> run_summary.RunFacts:
+    return run_summary.RunFacts(
+        title=f"{cfg.algo} on {cfg.env} ({cfg.generator} base policy)",
+        eval_seed=cfg.eval_seed,
+        selection_episodes=cfg.selection_episodes,
+        planned_env_steps=planned_env_steps,
+        checkpoints=cfg.checkpoints,
+        versions=versions,
     )
 
 
-def _train_intervals(cfg, agents, programs, args, rows, best, latest, intervals: range, wall_offset, shown):
-    """The training intervals `intervals` of a run, each with its evaluation, rows and checkpoints;
-    returns (states, seconds spent, env steps of all agents done)."""
+def _write_summaries(run: _Run, rows: dict[str, list[dict]]) -> None:
+    """Every agent's summary.json and summary.md (run_summary.py), and a sweep root's summary.md."""
+    with run.stop.writing():
+        summaries = [run_summary.write(a.name, a.directory, rows[a.name], run.facts) for a in run.agents]
+        if len(run.agents) > 1:
+            run_summary.write_sweep_markdown(out_dir_of(run.latest), run.facts.title, summaries)
+
+
+def _train_intervals(run: _Run, args, rows, best, intervals: range, wall_offset, shown):
+    """The training intervals `intervals` of a run, each with its evaluation, rows and checkpoints,
+    and a safe point for Ctrl-C after it; returns (states, seconds spent, env steps of all agents done)."""
     states, hp, gen_params, episodes = args
-    steps_per_interval = programs.iterations_per_interval * programs.env_steps_per_iteration
+    steps_per_interval = run.programs.iterations_per_interval * run.programs.env_steps_per_iteration
     seconds = 0.0
     for interval in intervals:
         t0 = time.time()
-        states = _train_and_record(
-            cfg, agents, programs, (states, hp, gen_params, episodes), rows, best, latest, interval, wall_offset
-        )
+        states = _train_and_record(run, (states, hp, gen_params, episodes), rows, best, interval, wall_offset)
         dt = time.time() - t0
         seconds += dt
-        succ = np.asarray([rows[a.name][-1]["success_rate"] for a in agents])
+        succ = np.asarray([rows[a.name][-1]["success_rate"] for a in run.agents])
         shown.interval_done(
             (interval + 1) * steps_per_interval,
-            sps=f"{steps_per_interval * len(agents) / dt:.0f}",
+            sps=f"{steps_per_interval * len(run.agents) / dt:.0f}",
             success=f"{100 * succ.mean():.0f}%",
         )
-    return states, seconds, len(intervals) * steps_per_interval * len(agents)
+        run.stop.check((interval + 1) * steps_per_interval)
+    return states, seconds, len(intervals) * steps_per_interval * len(run.agents)
 
 
-def _evaluate_base(cfg: TrainConfig, agents: list[AgentRun], programs, args, shown, start: float):
+def _evaluate_base(run: _Run, args, shown, start: float):
     """The frozen base policy's evaluation rows (the first row of every agent), with its phase lines."""
+    cfg, agents = run.cfg, run.agents
     shown.say(
         f"evaluating the frozen base policy: {cfg.eval_episodes} reporting + {cfg.selection_episodes} "
         f"selection episodes x {len(agents)} agents in one batch (the first evaluation compiles)"
@@ -306,31 +347,25 @@ def _evaluate_base(cfg: TrainConfig, agents: list[AgentRun], programs, args, sho
     shown.evaluating(cfg.eval_episodes + cfg.selection_episodes, len(agents), "base policy")
     try:
         # blocked on, so that the base rows' wall time covers the evaluation and not only its dispatch
-        base_eval = jax.block_until_ready(programs.evaluate_base(*args))
+        base_eval = jax.block_until_ready(run.programs.evaluate_base(*args))
     finally:
         shown.close_evaluation()
-    rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
+    with run.stop.writing():
+        rows = _write_base_rows(cfg, agents, base_eval, time.time() - start)
+    _write_summaries(run, rows)
     shown.phase_done(
         f"base policy: {100 * np.mean([r[0]['success_rate'] for r in rows.values()]):.1f} % reporting success"
     )
     return rows
 
 
-def _train_and_record(
-    cfg: TrainConfig,
-    agents: list[AgentRun],
-    programs,
-    args,
-    rows: dict,
-    best: dict,
-    latest: pathlib.Path,
-    interval: int,
-    wall_offset: float,
-):
-    """One training interval and its evaluation: rows appended, best and latest checkpoints saved.
+def _train_and_record(run: _Run, args, rows: dict, best: dict, interval: int, wall_offset: float):
+    """One training interval and its evaluation: rows appended, best and latest checkpoints and the
+    summaries saved (one stretch of writing, which a second Ctrl-C lets finish).
 
     wall_offset + time.time() is the run's wall time (earlier calls of a resumed run included).
     """
+    cfg, agents, programs, latest = run.cfg, run.agents, run.programs, run.latest
     states, hp, gen_params, episodes = args
     t0 = time.time()
     states, m = jax.block_until_ready(programs.train_interval(states, hp, gen_params))
@@ -341,25 +376,27 @@ def _train_and_record(
     m, ev, counters = jax.device_get(
         (m, ev, (states.env_steps, states.iteration, states.updates, states.nonfinite_iteration))
     )
-    _append_timing(
-        out_dir_of(latest),
-        interval=interval,
-        agents=len(agents),
-        env_steps=int(np.asarray(counters[0])[0]),
-        interval_env_steps=programs.iterations_per_interval * programs.env_steps_per_iteration,
-        train_seconds=t1 - t0,
-        eval_seconds=time.time() - t1,
-    )
     env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
-    check_finite(agents, bad, programs.env_steps_per_iteration, latest if cfg.checkpoints else None)
-    wall = wall_offset + time.time()
-    _record_interval(cfg, agents, rows, best, states.params, ev, m, (env_steps, iteration, updates), wall)
-    if cfg.checkpoints:
-        io_lib.save_replacing(
-            latest,
-            states,
-            {"intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best, "wall_time": wall},
+    with run.stop.writing():
+        _append_timing(
+            out_dir_of(latest),
+            interval=interval,
+            agents=len(agents),
+            env_steps=int(env_steps[0]),
+            interval_env_steps=programs.iterations_per_interval * programs.env_steps_per_iteration,
+            train_seconds=t1 - t0,
+            eval_seconds=time.time() - t1,
         )
+        check_finite(agents, bad, programs.env_steps_per_iteration, latest if cfg.checkpoints else None)
+        wall = wall_offset + time.time()
+        _record_interval(cfg, agents, rows, best, states.params, ev, m, (env_steps, iteration, updates), wall)
+        if cfg.checkpoints:
+            io_lib.save_replacing(
+                latest,
+                states,
+                {"intervals_done": interval + 1, "env_steps": int(env_steps[0]), "best": best, "wall_time": wall},
+            )
+        _write_summaries(run, rows)
     return states
 
 
@@ -410,18 +447,42 @@ def _record_interval(
             _save_if_best(a, row, loop_lib.slice_agent(params, i), best)
 
 
-def _initial_state(programs, agents: list[AgentRun], hp, latest: pathlib.Path, resumed: bool):
-    """(states, intervals done, best selection scores, wall time so far, rows or None if fresh).
+def _initial_state(run: _Run, hp, point: ResumePoint | None):
+    """(states, intervals done, best selection scores, wall time so far, rows; None: evaluate the base policy).
 
-    A resumed run restores `latest` exactly and drops the metrics rows written after it.
+    A run resumed from checkpoints/latest restores it exactly; one resumed from the start of
+    training begins from the initial state, with its base rows when every agent has one. Either
+    rewrites each agent's metrics.jsonl to the rows it continues from (`_rewrite_rows`).
     """
-    keys = loop_lib.agent_keys([a.seed for a in agents])
-    if not resumed:
-        return programs.init(keys, hp), 0, {a.name: -1.0 for a in agents}, 0.0, None
-    states, meta = io_lib.restore(latest, jax.eval_shape(programs.init, keys, hp))
-    rows = {a.name: io_lib.truncate_metrics(a.directory / "metrics.jsonl", int(meta["env_steps"])) for a in agents}
+    keys = loop_lib.agent_keys([a.seed for a in run.agents])
+    no_best = {a.name: -1.0 for a in run.agents}
+    if point is None:
+        return run.programs.init(keys, hp), 0, no_best, 0.0, None
+    if point.meta is None:
+        _rewrite_rows(run, point.rows, 0)
+        wall = 0.0 if point.rows is None else max(rows[0]["wall_time"] for rows in point.rows.values())
+        return run.programs.init(keys, hp), 0, no_best, wall, point.rows
+    like = jax.eval_shape(run.programs.init, keys, hp)
+    states, meta = run_folder.restore_checkpoint(run.latest, like, out_dir_of(run.latest))
+    _rewrite_rows(run, point.rows, int(meta["env_steps"]))
     best = {k: float(v) for k, v in meta["best"].items()}
-    return states, int(meta["intervals_done"]), best, float(meta["wall_time"]), rows
+    return states, int(meta["intervals_done"]), best, float(meta["wall_time"]), point.rows
+
+
+def _rewrite_rows(run: _Run, rows: dict[str, list[dict]] | None, env_steps: int) -> None:
+    """Each agent's metrics.jsonl as the resumed run continues it (`rows`; None: no row yet) and
+    timings.jsonl with the intervals up to `env_steps`: what the interrupted run wrote past them
+    (or cut off) goes, and is written again as the run gets there."""
+    timings = out_dir_of(run.latest) / TIMINGS_FILE
+    with run.stop.writing():
+        for a in run.agents:
+            path = a.directory / run_folder.METRICS_FILE
+            if rows is None:
+                path.unlink(missing_ok=True)
+            else:
+                io_lib.write_metrics(path, rows[a.name])
+        if timings.exists():
+            io_lib.write_metrics(timings, run_folder.timings_up_to(timings, env_steps))
 
 
 def evaluation_fields(ev: dict, i: int, num_reporting: int) -> dict:
@@ -456,33 +517,58 @@ def files_missing_for_resume(agents: list[AgentRun], out_dir: pathlib.Path) -> l
     return [f for f in needed if not f.exists()]
 
 
-def _check_run_folder(cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, latest: pathlib.Path) -> bool:
-    """Whether the run resumes from `latest`; clear errors for a folder that cannot be used."""
-    resumed = cfg.resume and io_lib.checkpoint_exists(latest)
-    has_metrics = any((a.directory / "metrics.jsonl").exists() for a in agents)
-    if not cfg.resume and (io_lib.checkpoint_exists(latest) or has_metrics):
-        raise FileExistsError(f"{out_dir} already holds a run; pass --resume to continue it or choose another --out")
-    if cfg.resume and not resumed and has_metrics:
-        raise FileExistsError(
-            f"--resume: {out_dir} holds metrics but no checkpoints/latest to continue "
-            "from (a run with checkpoints off, or --algo=base, cannot be resumed)"
+@dataclasses.dataclass(frozen=True)
+class ResumePoint:
+    """Where a resumed run continues (`_check_run_folder`).
+
+    meta: checkpoints/latest's progress; None: training starts from its beginning.
+    rows: each agent's metrics rows up to there; None: the base policy is evaluated again.
+    """
+
+    meta: dict | None
+    rows: dict[str, list[dict]] | None
+
+
+def _check_run_folder(
+    cfg: TrainConfig, agents: list[AgentRun], out_dir: pathlib.Path, latest: pathlib.Path
+) -> ResumePoint | None:
+    """None for a run that starts fresh, else where the resumed run continues; before anything is
+    compiled, a clear error (dlsrl_jax/run_folder.py) for a folder that cannot be used."""
+    metrics = [a.directory / run_folder.METRICS_FILE for a in agents]
+    if not cfg.resume:
+        run_folder.check_fresh(out_dir, metrics, latest)
+        return None
+    saved = run_folder.saved_config(out_dir, metrics, latest)
+    check_resume_identity(saved["identity"], cfg, out_dir)
+    if io_lib.checkpoint_exists(latest):
+        meta = run_folder.checkpoint_meta(latest, out_dir)
+        return ResumePoint(
+            meta, {a.name: run_folder.rows_at_checkpoint(m, meta, out_dir) for a, m in zip(agents, metrics)}
         )
-    missing = files_missing_for_resume(agents, out_dir) if resumed else []
-    if missing:
-        raise FileNotFoundError(
-            f"--resume: {out_dir} holds checkpoints/latest but not {', '.join(map(str, missing))}, so the run's "
-            "earlier evaluations are lost; delete the folder to start again, or restore those files"
-        )
-    if resumed:
-        identity = config_identity(cfg)
-        saved = config_lib.with_current_names(io_lib.read_json(out_dir / "config.json").get("identity", {}))
-        if not identity_matches(saved, cfg):
-            diff = sorted(k for k in identity if saved.get(k) != identity[k])
-            raise ResumeMismatchError(
-                f"--resume: the run in {out_dir} was made with other settings "
-                f"(differs in {diff}); resume with the same flags"
-            )
-    return resumed
+    rows = {a.name: run_folder.rows_before_first_checkpoint(m, out_dir) for a, m in zip(agents, metrics)}
+    return ResumePoint(None, rows if all(rows.values()) else None)
+
+
+def check_resume_identity(saved_identity: dict, cfg: TrainConfig, out_dir: pathlib.Path) -> None:
+    """ResumeMismatchError, naming each differing setting with its saved and its new value, unless
+    the saved run computes what `cfg` does. A larger --steps alone extends the run (steps is
+    compiled into no program, so the extended run is the longer run's)."""
+    saved, now = _relevant(config_lib.with_current_names(saved_identity)), config_identity(cfg)
+    differs = sorted(k for k in set(saved) | set(now) if saved.get(k, _UNSET) != now.get(k, _UNSET))
+    if not differs or (differs == ["steps"] and now["steps"] > saved["steps"]):
+        return
+    changes = ", ".join(f"{k} {_shown(saved, k)} -> {_shown(now, k)}" for k in differs)
+    raise ResumeMismatchError(
+        f"--resume: the run in {out_dir} was made with other settings ({changes}); resume with its own "
+        "flags (only --steps may differ, by being larger: that extends the run)"
+    )
+
+
+_UNSET = object()
+
+
+def _shown(identity: dict, key: str) -> str:
+    return json.dumps(identity[key]) if key in identity else "(unset)"
 
 
 def _versions_record(out_dir: pathlib.Path, resumed: bool) -> list[dict[str, str]]:
@@ -565,7 +651,8 @@ def _append_row(cfg: TrainConfig, a: AgentRun, rows: dict[str, list[dict]], row:
     """Append to metrics.jsonl (flushed) and to `rows`; redraw success.png."""
     io_lib.append_metrics(a.directory / "metrics.jsonl", row)
     rows[a.name].append(row)
-    report_lib.plot_success(rows[a.name], a.directory / "success.png", _title(cfg, a))
+    best = run_summary.best_row(rows[a.name])
+    report_lib.plot_success(rows[a.name], a.directory / "success.png", _title(cfg, a), best)
 
 
 def _save_if_best(a: AgentRun, row: dict, params, best: dict[str, float]) -> None:

@@ -6,13 +6,16 @@ Layout of one run folder (a sweep has one per agent plus the sweep root):
                          base policy at env_steps 0
   checkpoints/best/      agent parameters (actor, mapper, critics, alpha) of the
                          best evaluation so far (deployment needs actor + mapper)
-  success.png            success vs env steps (report.py)
+  success.png            success vs env steps, the best evaluation marked (report.py)
+  summary.json, .md      base, final and best with their env steps, the closing
+                         line, the software and machine (run_summary.py)
 The root of a run (the run folder itself for a single run, the sweep folder
 for a sweep) also holds
   checkpoints/latest/    the complete stacked training state of every agent
                          (params, optimiser states, replay buffers, env states,
                          keys, counters) plus host-side progress (JSON): what
                          `--resume` continues from, exactly.
+  timings.jsonl          seconds of each interval's training and evaluation
 
 `latest` is replaced atomically: the new checkpoint is written beside it and
 renamed into place, so an interrupted save never leaves no checkpoint.
@@ -54,8 +57,19 @@ def write_json(path: str | pathlib.Path, obj: Any) -> None:
     tmp.replace(path)
 
 
+class UnreadableFileError(ValueError):
+    """A run file that exists but cannot be read as what it should be; the message names it."""
+
+
 def read_json(path: str | pathlib.Path) -> Any:
-    return json.loads(pathlib.Path(path).read_text())
+    """A JSON file; UnreadableFileError (naming the file) when it is not JSON, e.g. cut off."""
+    path = pathlib.Path(path)
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise UnreadableFileError(
+            f"{path} is not JSON ({err.msg} at line {err.lineno}): it was cut off or edited"
+        ) from None
 
 
 # ----------------------------------------------------------------------------
@@ -72,21 +86,53 @@ def append_metrics(path: str | pathlib.Path, row: dict) -> None:
         f.flush()
 
 
-def read_metrics(path: str | pathlib.Path) -> list[dict]:
+def parse_row(line: str) -> dict | None:
+    """One JSONL line as a row (a JSON object with an integer env_steps); None when it is not one."""
+    try:
+        row = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    return row if isinstance(row, dict) and isinstance(row.get("env_steps"), int) else None
+
+
+def read_rows_and_cut_tail(path: str | pathlib.Path) -> tuple[list[dict], bool]:
+    """(rows, whether the last line was cut off) of a JSONL file of rows; ([], False) when it is absent.
+
+    A process stopped while appending leaves its last line cut off: that line is left out and
+    reported. Any other line that is not a row is an UnreadableFileError naming the file and line.
+    """
     path = pathlib.Path(path)
     if not path.exists():
-        return []
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        return [], False
+    lines = [(i + 1, line) for i, line in enumerate(path.read_text().splitlines()) if line.strip()]
+    rows = []
+    for k, (number, line) in enumerate(lines):
+        row = parse_row(line)
+        if row is None and k == len(lines) - 1:
+            return rows, True
+        if row is None:
+            raise UnreadableFileError(
+                f"{path}, line {number}: not a row (a JSON object with env_steps); the file was cut or edited"
+            )
+        rows.append(row)
+    return rows, False
 
 
-def truncate_metrics(path: str | pathlib.Path, max_env_steps: int) -> list[dict]:
-    """Keep the rows with env_steps <= max_env_steps (rows written after the checkpoint go)."""
-    rows = [r for r in read_metrics(path) if r["env_steps"] <= max_env_steps]
+def read_metrics(path: str | pathlib.Path) -> list[dict]:
+    """Every row of a metrics.jsonl (or timings.jsonl); UnreadableFileError naming the file and
+    line for one that is not a row, the last line included."""
+    rows, cut = read_rows_and_cut_tail(path)
+    if cut:
+        raise UnreadableFileError(f"{path}: its last line is cut off (a process stopped while writing it)")
+    return rows
+
+
+def write_metrics(path: str | pathlib.Path, rows: list[dict]) -> None:
+    """Replace a metrics.jsonl (or timings.jsonl) with `rows`, atomically."""
     path = pathlib.Path(path)
     tmp = path.with_suffix(".jsonl.tmp")
-    tmp.write_text("".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))
+    tmp.write_text("".join(json.dumps(to_jsonable(r), sort_keys=True) + "\n" for r in rows))
     tmp.replace(path)
-    return rows
 
 
 # ----------------------------------------------------------------------------

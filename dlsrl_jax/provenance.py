@@ -67,3 +67,18 @@ def record() -> dict[str, str]:
     """What a run folder's config.json keeps under 'versions': package versions, host CPU and
     the kind of device the programs run on (a GPU's name; 'cpu')."""
     return {**package_versions(), **host_cpu(), "device_kind": jax.devices()[0].device_kind}
+
+
+def software_of(rec: dict[str, str]) -> dict[str, str]:
+    """The package versions of a `record()` (what a run summary calls its software)."""
+    return {k: v for k, v in rec.items() if k in PACKAGES}
+
+
+def machine_of(rec: dict[str, str]) -> dict[str, str]:
+    """The host CPU and device kind of a `record()` (what a run summary calls its machine)."""
+    return {k: v for k, v in rec.items() if k not in PACKAGES}
+
+
+def describe(part: dict[str, str]) -> str:
+    """A record's part on one line: 'jax 0.10.2, jaxlib 0.10.2, ...'."""
+    return ", ".join(f"{k} {v}" for k, v in part.items())

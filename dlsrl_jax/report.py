@@ -2,7 +2,7 @@
 
 success.png: evaluation success rate vs env steps, with the frozen base
 policy's success (the first row, env_steps 0) as a horizontal dashed line,
-like the paper's figures. The sweep plot shows, per hyperparameter setting,
+like the paper's figures, and the evaluation `checkpoints/best` holds starred. The sweep plot shows, per hyperparameter setting,
 the mean over seeds with a +-1 std band; an experiment's figure
 (`plot_experiment`, python -m dlsrl_jax.experiments) the mean over seeds and
 episodes with a 95 % bootstrap band per task.
@@ -34,18 +34,39 @@ def base_success(rows: list[dict]) -> float | None:
     return float(rows[0]["success_rate"]) if rows else None
 
 
-def plot_success(rows: list[dict], path: str | pathlib.Path, title: str = "") -> pathlib.Path:
-    """success.png of one run."""
-    path = pathlib.Path(path)
+def draw_success(rows: list[dict], title: str = "", best: dict | None = None):
+    """success.png's figure of one run: reporting success per evaluation (the legend says how many
+    episodes each point holds), the base policy dashed and `best` (the row checkpoints/best
+    holds, chosen on the selection episodes) starred."""
     fig, ax = plt.subplots(figsize=(6, 4))
     if rows:
         steps, success = _curve(rows)
-        ax.plot(steps, 100 * success, marker="o", ms=3, label=rows[-1].get("algo", "agent"))
+        episodes = len(rows[-1].get("reporting_success", []))
+        label = rows[-1].get("algo", "agent") + (f" ({episodes} reporting episodes per point)" if episodes else "")
+        ax.plot(steps, 100 * success, marker="o", ms=3, label=label)
         base = base_success(rows)
         if base is not None:
             ax.axhline(100 * base, ls="--", color="gray", label="base policy")
-    _finish(ax, title)
+    if best is not None:
+        chosen = len(best.get("selection_success", []))
+        ax.plot(
+            [best["env_steps"]],
+            [100 * best["success_rate"]],
+            ls="none",
+            marker="*",
+            ms=14,
+            color="tab:red",
+            label=f"checkpoints/best (chosen on {chosen} selection episodes: {100 * best['selection_success_rate']:.0f} %)",
+        )
+    _finish(ax, title, legend_loc="best")  # where it hides the fewest points, the star included
     fig.tight_layout()
+    return fig
+
+
+def plot_success(rows: list[dict], path: str | pathlib.Path, title: str = "", best: dict | None = None) -> pathlib.Path:
+    """success.png of one run (`draw_success`)."""
+    path = pathlib.Path(path)
+    fig = draw_success(rows, title, best)
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
@@ -115,11 +136,11 @@ def plot_experiment(panels: list[dict], path: str | pathlib.Path, title: str = "
     return path
 
 
-def _finish(ax, title: str) -> None:
+def _finish(ax, title: str, legend_loc: str = "lower right") -> None:
     ax.set_xlabel("env steps")
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(-2, 102)
     ax.grid(alpha=0.3)
     if title:
         ax.set_title(title)
-    ax.legend(loc="lower right", fontsize=8)
+    ax.legend(loc=legend_loc, fontsize=8)

@@ -47,6 +47,9 @@ def test_bad_sweep_specs_are_clear_errors():
         parse_sweep(["lambda_inj=a,b"])
     with pytest.raises(ValueError, match="out of range"):
         tiny_config(sweep=parse_sweep(["lambda_inj=0,2"]))
+    # two agents of one setting and seed would write one folder, every metrics row twice
+    with pytest.raises(ValueError, match="--sweep tau: the value 0.01 is given twice; give each value once"):
+        tiny_config(sweep=parse_sweep(["lambda_inj=0,0.1", "tau=0.01,0.02,0.01"]))
 
 
 @pytest.fixture(scope="module")
@@ -75,6 +78,12 @@ def test_sweep_trains_all_agents_in_one_program(lambda_sweep):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == {"lambda_inj=0", "lambda_inj=0.5"}
     assert len(summary["lambda_inj=0"]["final_success"]) == 2
+    # each agent's folder says what it achieved; the root lists every agent's closing line
+    for a in result.agents:
+        own = json.loads((a.directory / "summary.json").read_text())
+        assert own["run"] == a.name and own["final"]["env_steps"] == 96 and not own["best_saved"]
+    root = (out / "summary.md").read_text()
+    assert "4 agents" in root and all(f"- {a.name}: base" in root for a in result.agents)
     mean = summary["lambda_inj=0.5"]["success_mean"]
     finals = [result.rows[a.name] for a in result.agents if a.hparams["lambda_inj"] == 0.5]
     np.testing.assert_allclose(mean, np.mean([[r["success_rate"] for r in rows] for rows in finals], axis=0))

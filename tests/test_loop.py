@@ -160,7 +160,7 @@ def test_resume_continues_exactly(first_run, tmp_path):
         )
     # a checkpoint whose metrics are gone is refused, not continued into a run missing its first rows
     (tmp_path / "metrics.jsonl").unlink()
-    with pytest.raises(FileNotFoundError, match="earlier evaluations are lost"):
+    with pytest.raises(driver.run_folder.RunFolderError, match="earlier evaluations are lost"):
         driver.run_training(
             dataclasses.replace(cfg, resume=True), shared_env(), shared_policy(), tmp_path, progress=False
         )

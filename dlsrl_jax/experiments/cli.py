@@ -27,6 +27,7 @@ import sys
 from configs import experiments as exp_cfg
 from configs import tasks as tasks_lib
 from dlsrl_jax import io as io_lib
+from dlsrl_jax import run_folder
 from dlsrl_jax.compile_cache import DEFAULT_COMPILE_CACHE, use_compile_cache
 from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
@@ -271,7 +272,11 @@ def main(argv: list[str] | None = None, loaders: runner.Loaders | None = None) -
         except ValueError as err:
             parser.error(str(err))
         write_manifest(setup, plan, argv)
-        runner.run_plan(plan, loaders or runner.default_loaders(), progress=not args.no_progress)
+        try:
+            runner.run_plan(plan, loaders or runner.default_loaders(), progress=not args.no_progress)
+        except run_folder.RunFolderError as err:  # a damaged run folder: one line naming the file
+            print(f"error: {err}", file=sys.stderr)
+            return 2
     paths = outputs.write_outputs(setup.experiment, setup.scale, plan, setup.out, setup.eval_seed)
     for what, path in paths.items():
         print(f"{what}: {path}")
