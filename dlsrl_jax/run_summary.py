@@ -120,12 +120,14 @@ def markdown(s: dict) -> str:
     """summary.md of one agent's summary.json content."""
     episodes = s["episodes"]
     state = "finished" if s["finished"] else "stopped; `--resume` continues it"
+    done = f"{s['env_steps_done']:,} of {s['env_steps_planned']:,} env steps ({state})"
+    if s["env_steps_planned"] == 0:
+        done = "The frozen base policy's evaluation only"
     lines = [
         f"# {s['title']}, {s['run']}",
         "",
-        f"{s['env_steps_done']:,} of {s['env_steps_planned']:,} env steps ({state}). Every evaluation plays "
-        f"{episodes['reporting']} reporting and {episodes['selection']} selection episodes of eval seed "
-        f"{episodes['eval_seed']}.",
+        f"{done}. Every evaluation plays {episodes['reporting']} reporting and {episodes['selection']} "
+        f"selection episodes of eval seed {episodes['eval_seed']}.",
         "",
         "| | env steps | reporting success | selection success |",
         "| --- | ---: | ---: | ---: |",
