@@ -115,8 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        # a prefix (--lambda for --lambda-inj) would change its meaning as flags are added
-        allow_abbrev=False,
+        allow_abbrev=False,  # a prefix (--lambda for --lambda-inj) would change meaning as flags are added
         epilog="Per-task defaults (discount, UTD, initial rollout iterations, steps at gpu scale): "
         + "; ".join(
             f"{k}: gamma={t.discount}, utd={t.utd}, init={t.initial_rollout_iterations}, steps={t.steps}"

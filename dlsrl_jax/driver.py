@@ -298,6 +298,7 @@ class _Run:
 
 
 def _summary_facts(cfg: TrainConfig, planned_env_steps: int, versions: list[dict]) -> run_summary.RunFacts:
+    """What every agent's summary says beside its rows (run_summary.py)."""
     return run_summary.RunFacts(
         title=f"{cfg.algo} on {cfg.env} ({cfg.generator} base policy)",
         eval_seed=cfg.eval_seed,
@@ -568,6 +569,7 @@ _UNSET = object()
 
 
 def _shown(identity: dict, key: str) -> str:
+    """A setting's value in a mismatch error, as config.json writes it."""
     return json.dumps(identity[key]) if key in identity else "(unset)"
 
 
