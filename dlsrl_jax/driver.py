@@ -337,7 +337,7 @@ def _train_intervals(run: _Run, args, rows, best, intervals: range, wall_offset,
             shown.say(f"stopping before interval {interval + 1}: it would end past the deadline; --resume continues")
             break
         t0 = time.time()
-        states = _train_and_record(run, (states, hp, gen_params, episodes), rows, best, interval, wall_offset)
+        states = _train_and_record(run, (states, hp, gen_params, episodes), rows, best, interval, wall_offset, shown)
         dt = time.time() - t0
         seconds, done = seconds + dt, done + 1
         succ = np.asarray([rows[a.name][-1]["success_rate"] for a in run.agents])
@@ -372,7 +372,7 @@ def _evaluate_base(run: _Run, args, shown, start: float):
     return rows
 
 
-def _train_and_record(run: _Run, args, rows: dict, best: dict, interval: int, wall_offset: float):
+def _train_and_record(run: _Run, args, rows: dict, best: dict, interval: int, wall_offset: float, shown):
     """One training interval and its evaluation: rows appended, best and latest checkpoints and the
     summaries saved (one stretch of writing, which a second Ctrl-C lets finish).
 
@@ -383,12 +383,16 @@ def _train_and_record(run: _Run, args, rows: dict, best: dict, interval: int, wa
     t0 = time.time()
     states, m = jax.block_until_ready(programs.train_interval(states, hp, gen_params))
     t1 = time.time()
-    ev = programs.evaluate(states, hp, gen_params, episodes)
-    if programs.diagnose is not None:
-        m = {**m, **programs.diagnose(states, hp, gen_params)}
-    m, ev, counters = jax.device_get(
-        (m, ev, (states.env_steps, states.iteration, states.updates, states.nonfinite_iteration))
-    )
+    shown.evaluating(cfg.eval_episodes + cfg.selection_episodes, len(agents), "evaluation", leave=False)
+    try:
+        ev = programs.evaluate(states, hp, gen_params, episodes)
+        if programs.diagnose is not None:
+            m = {**m, **programs.diagnose(states, hp, gen_params)}
+        m, ev, counters = jax.device_get(
+            (m, ev, (states.env_steps, states.iteration, states.updates, states.nonfinite_iteration))
+        )
+    finally:
+        shown.close_evaluation()
     env_steps, iteration, updates, bad = (np.asarray(c) for c in counters)
     with run.stop.writing():
         _append_timing(

@@ -28,34 +28,41 @@ PROGRESS_TICKS = 20
 class RunProgress:
     """The phase lines and the env-step bar of one run (a stack of agents).
 
-    shown: print phases and draw the bar; on_steps: called with the env steps per agent
-    done so far, at the start, inside intervals and after each (an experiment's bar).
-    Either makes the run's programs carry progress ticks (`ticks`).
+    shown: print phases and draw the bars (training, and each evaluation's episodes); on_steps:
+    called with the env steps per agent done so far, at the start, inside intervals and after
+    each (an experiment's bar). Either makes the run's programs carry progress ticks (`ticks`).
+    With neither (train.py --no-progress), the phases and one plain line per evaluation are
+    printed, so a batch job's log says where the run is.
     """
 
     def __init__(self, shown: bool, on_steps: Callable[[int], None] | None = None):
         self.shown, self.on_steps = shown, on_steps
+        self.lines = not shown and on_steps is None
         self.ticks = PROGRESS_TICKS if (shown or on_steps is not None) else 0
         self.bar = None
         self._evaluation_bar = None
+        self._total, self._label = 0, ""
         self._started, self._cache = time.time(), compile_cache_use()
 
     def say(self, text: str) -> None:
-        """A phase line, above the bar (stderr)."""
+        """A phase line, above the bar (stderr); a plain line when there is no bar (`lines`)."""
         if self.shown:
             tqdm.write(text, file=sys.stderr)
+        elif self.lines:
+            print(text, file=sys.stderr, flush=True)
 
     def phase_done(self, text: str) -> None:
         """A phase line with the time since the last one and the compile cache's use in it."""
         self.say(f"{text} ({time.time() - self._started:.0f} s; {describe_cache_since(self._cache)})")
         self._started, self._cache = time.time(), compile_cache_use()
 
-    def evaluating(self, episodes_per_agent: int, num_agents: int, label: str) -> None:
+    def evaluating(self, episodes_per_agent: int, num_agents: int, label: str, leave: bool = True) -> None:
         """A bar over the episodes of the evaluation that follows, all agents together, until
-        `close_evaluation`; the evaluation program reports each agent's ended episodes per chunk."""
+        `close_evaluation` (`leave`: the bar stays on screen after it); the evaluation program
+        reports each agent's ended episodes per chunk."""
         if not self.shown:
             return
-        bar = tqdm(total=episodes_per_agent * num_agents, unit="episode", dynamic_ncols=True, desc=label)
+        bar = tqdm(total=episodes_per_agent * num_agents, unit="episode", dynamic_ncols=True, desc=label, leave=leave)
         ended: dict[int, list[int]] = {}
 
         def listen(chunk: int, episodes_ended: int) -> None:
@@ -75,6 +82,7 @@ class RunProgress:
 
     def start_training(self, total: int, done: int, steps_per_iteration: int, label: str) -> None:
         """The bar over `total` env steps per agent, `done` of them already; ticks go to it."""
+        self._total, self._label = total, label
         self.bar = tqdm(total=total, initial=done, unit="step", disable=not self.shown, dynamic_ncols=True, desc=label)
         self._report(done)
         if total > done:
@@ -90,9 +98,15 @@ class RunProgress:
             self.on_steps(steps)
 
     def interval_done(self, steps: int, **postfix) -> None:
-        """After an interval: the bar at `steps` per agent, with the interval's rate and success."""
+        """After an interval and its evaluation: the bar at `steps` per agent, with the interval's
+        rate and success (a plain line when there is no bar)."""
         self._report(steps)
         self.bar.set_postfix(**postfix)
+        if self.lines:
+            shown = ", ".join(f"{k} {v}" for k, v in postfix.items())
+            print(
+                f"{self._label}: {steps:,} of {self._total:,} env steps per agent; {shown}", file=sys.stderr, flush=True
+            )
 
     def close(self) -> None:
         self.close_evaluation()

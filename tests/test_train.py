@@ -188,8 +188,12 @@ def test_cli_run_end_to_end(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(train, "load_base_policy", lambda cfg: shared_policy())
     out = tmp_path / "cli"
     assert train.main(TINY_FLAGS + [f"--out={out}"]) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
     assert "base" in printed and "final" in printed and "env steps/s" in printed
+    # --no-progress: no bar, but the phases and one plain line per evaluation (a batch job's log)
+    assert "base policy:" in captured.err and "\r" not in captured.err
+    assert [f"{s} of 96 env steps per agent" in captured.err for s in (32, 64, 96)] == [True] * 3
     assert "checkpoints/best (chosen on 4 selection episodes" in printed and "on the reporting ones" in printed
     rows = io_lib.read_metrics(out / "metrics.jsonl")
     assert [r["env_steps"] for r in rows] == [0, 32, 64, 96]
