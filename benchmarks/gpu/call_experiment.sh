@@ -35,6 +35,10 @@
 #             numbers compare with the 2-core CPU's results/<EXP>-cpu
 #     AGENTS  --agents-per-program (default: the scale's, 4 at gpu scale, 1 at cpu scale)
 #     PROFILE=<env>  first run MODE=profile on that task (PROFILE_TIMEOUT, default 200 s)
+#     DAEMON=1  run the experiment in its own process session, which outlives the call: the same
+#             command on the warm machine waits on it instead of restarting it (no restore, no cut
+#             interval per call); repeat it until it says the process has ended. DAEMON_RESERVE
+#             (default 35) is the seconds a call keeps for packing; --time-limit is not used.
 #     PARALLEL=N  N experiment commands side by side on the card (default 1), each with 0.9 / N of
 #             its memory: the per-run locks give each command the next unfinished run, so
 #             several small programs (cpu scale: latency-bound) share the card; logs experiment_<i>.log
@@ -141,13 +145,12 @@ run_xla_flags() {
   done
 }
 
-run_experiment() {
-  [ -n "${PROFILE:-}" ] && run_profile
-  [ -z "${EXP:-}" ] && return 0
-  local SCALE=${SCALE:-gpu}
+experiment_setup() {
+  # sets DIR and ARGS (the experiments CLI's flags) for $EXP at $SCALE
+  SCALE=${SCALE:-gpu}
   # outside the carried tree: the tree the next call sends replaces the device's checkout, /tmp stays
-  local DIR=${DIR:-/tmp/gpu_runs/$EXP-$SCALE}
-  local ARGS=(--scale=$SCALE --out=$DIR --no-progress)
+  DIR=${DIR:-/tmp/gpu_runs/$EXP-$SCALE}
+  ARGS=(--scale=$SCALE --out=$DIR --no-progress)
   for env in ${ENVS//,/ }; do ARGS+=(--env=$env); done
   [ -n "${METHODS:-}" ] && ARGS+=(--methods=$METHODS)
   [ -n "${AGENTS:-}" ] && ARGS+=(--agents-per-program=$AGENTS)
@@ -157,6 +160,13 @@ run_experiment() {
     mkdir -p "$(dirname "$DIR")" && cp -r "results/$EXP-$SCALE" "$DIR" && echo "started $DIR from results/$EXP-$SCALE"
   fi
   mkdir -p "$DIR"
+}
+
+run_experiment() {
+  [ -n "${PROFILE:-}" ] && run_profile
+  [ -z "${EXP:-}" ] && return 0
+  experiment_setup
+  [ -n "${DAEMON:-}" ] && { run_experiment_daemon; return; }
   # the training stops by TRAIN_TIMEOUT or 45 s before CALL_LIMIT (the report and the packing)
   local T=$(cap ${TRAIN_TIMEOUT:-540} 45) n=${PARALLEL:-1} i pids=()
   # the runs stop at the last evaluation that ends in time (--time-limit, counted once python has
@@ -177,6 +187,32 @@ run_experiment() {
   pack_experiment "$DIR"
 }
 
+run_experiment_daemon() {
+  # DAEMON=1: the experiment runs in its own process session (setsid), which the device tool leaves
+  # running when a call returns, so one process trains through every call of a warm machine: no
+  # restart, checkpoint restore or cut interval per call. Each call starts it if it is not running,
+  # waits while it runs until CALL_LIMIT less the packing's reserve, and returns what it has written.
+  local pidfile=$DIR.pid log=$DIR.log
+  if [ -f "$pidfile" ] && kill -0 "$(cat "$pidfile")" 2>/dev/null; then
+    echo "the experiment an earlier call started is running (pid $(cat "$pidfile"))"
+  else
+    XLA_PYTHON_CLIENT_MEM_FRACTION=${MEM_FRACTION:-0.75} setsid bash -c \
+      'echo $$ > "$0"; exec python3 -m dlsrl_jax.experiments "$@"' "$pidfile" $EXP "${ARGS[@]}" \
+      > "$log" 2>&1 < /dev/null &
+    sleep 5
+    kill -0 "$(cat "$pidfile")" 2>/dev/null && echo "started the experiment (pid $(cat "$pidfile"))" \
+      || echo "the experiment did not start or ended at once: see experiment_1.log"
+  fi
+  local until=$((CALL_LIMIT - ${DAEMON_RESERVE:-35}))
+  while kill -0 "$(cat "$pidfile")" 2>/dev/null && [ $SECONDS -lt $until ]; do sleep 5; done
+  kill -0 "$(cat "$pidfile")" 2>/dev/null && echo "still running after $SECONDS s; the next call on this machine waits on it" \
+    || echo "the experiment process has ended (after $SECONDS s of this call)"
+  cp "$log" $OUT/experiment_1.log
+  quiet < "$log" | tail -n 30
+  pack_experiment "$DIR"
+  JAX_PLATFORMS=cpu throughput_row "$DIR"
+}
+
 throughput_row() {
   # this call's intervals in every run folder under $1: env steps/s per agent, seconds per evaluation, card
   timeout 20 python3 benchmarks/gpu/throughput.py "$1" --since=$CALL_START \
@@ -184,7 +220,9 @@ throughput_row() {
 }
 
 pack_experiment() {
-  tar -cf $OUT/experiment.tar --exclude=checkpoints --exclude='*.lock' -C "$(dirname "$1")" "$(basename "$1")"
+  # --warning=no-file-changed: a running experiment may append to a file while it is read
+  tar -cf $OUT/experiment.tar --warning=no-file-changed --exclude=checkpoints --exclude='*.lock' \
+    -C "$(dirname "$1")" "$(basename "$1")" || true
 }
 
 run_bench() {
