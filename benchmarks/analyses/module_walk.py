@@ -1,0 +1,139 @@
+"""The follow-the-config walk: how often reading the code from `driver.run_training` returns to a module.
+
+A reader who follows a run's code from `driver.run_training` reads each function once, in
+the order the run first calls it, and moves between modules ("rooms") as the calls do. This
+tool records that walk on a tiny real training (tracing, not timing) and counts its moves:
+
+    python benchmarks/analyses/module_walk.py                         # toy task, dlsrl
+    python benchmarks/analyses/module_walk.py --algo=dsrl --json=walk.json --walk
+
+The run is tests/test_loop_toyenv.py's toy task and tiny generator under its `tiny_config`
+(a few seconds of compiling, no MJX); `sys.setprofile` sees every Python call while
+`run_training` runs, and only calls of functions in this repository's library (dlsrl_jax/,
+configs/, envs/, train.py; not tests/ or benchmarks/) count. A call's caller is the nearest
+library frame above it (jax's own frames in between, e.g. `lax.scan` calling a body, are
+passed over). Lambdas, comprehensions and module bodies are read with the code around them:
+they are no step of the walk (nor are class bodies), but a call one of them makes counts from
+its module.
+
+The walk keeps the first call of each function (code object); a later call of a function
+already read is not followed again. For each kept call, from caller function C (module c)
+to callee F (module f), with the reader last in module r (the module of the function read
+before):
+  climb back up     r != c: the reader goes back up to the caller's module first
+  stay              f == c: the call stays in its module
+  new room          f != c and f was not entered before
+  return to a room  f != c and f was entered before: a module already left, not the caller's
+and `entries` counts, per module, the calls that enter it from another (new room or return).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import inspect
+import json
+import pathlib
+import sys
+import tempfile
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+LIBRARY = tuple(str(ROOT / d) + "/" for d in ("dlsrl_jax", "configs", "envs")) + (str(ROOT / "train.py"),)
+
+
+def module_of(filename: str) -> str | None:
+    """The repository-relative path of a library file, or None for anything else."""
+    if not filename.startswith(LIBRARY):
+        return None
+    return str(pathlib.Path(filename).relative_to(ROOT))
+
+
+class WalkRecorder:
+    """A sys.setprofile hook that keeps the first call of each library function, with its caller."""
+
+    def __init__(self):
+        self.seen: set = set()
+        self.calls: list[tuple[str, str, str, str]] = []  # (caller module, caller, callee module, callee)
+
+    def __call__(self, frame, event, arg):
+        if event != "call":
+            return
+        code = frame.f_code
+        if code in self.seen:
+            return
+        module = module_of(code.co_filename)
+        if module is None or not code.co_flags & inspect.CO_OPTIMIZED or code.co_name.startswith("<"):
+            return  # not the library's; a module or class body; part of the function around it (a lambda)
+        self.seen.add(code)
+        caller = frame.f_back
+        while caller is not None and module_of(caller.f_code.co_filename) is None:
+            caller = caller.f_back
+        if caller is None:
+            return  # the root (run_training itself)
+        self.calls.append((module_of(caller.f_code.co_filename), caller.f_code.co_qualname, module, code.co_qualname))
+
+
+def count_moves(calls: list[tuple[str, str, str, str]], start: str) -> dict:
+    """The walk's moves (module docstring) from the first-call list, the reader starting in `start`."""
+    counts = collections.Counter()
+    entries = collections.Counter()
+    visited, here = {start}, start
+    for caller_module, _, callee_module, _ in calls:
+        if caller_module != here:
+            counts["climbs_back_up"] += 1
+        if callee_module == caller_module:
+            counts["stays"] += 1
+        else:
+            counts["returns_to_a_room" if callee_module in visited else "new_rooms"] += 1
+            entries[callee_module] += 1
+            visited.add(callee_module)
+        here = callee_module
+    return dict(
+        functions_read=len(calls) + 1,
+        stays=counts["stays"],
+        climbs_back_up=counts["climbs_back_up"],
+        returns_to_a_room=counts["returns_to_a_room"],
+        new_rooms=counts["new_rooms"],
+        entries=dict(entries.most_common()),
+    )
+
+
+def tiny_training(algo: str, out: pathlib.Path):
+    """run_training of the toy task at tiny_config(algo=...), under the recorder; returns its calls."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT))
+    from test_loop_toyenv import shared_env, shared_policy, tiny_config
+
+    from dlsrl_jax import driver
+
+    cfg, env, policy = tiny_config(algo=algo, checkpoints=False), shared_env(), shared_policy()
+    recorder = WalkRecorder()
+    sys.setprofile(recorder)
+    try:
+        driver.run_training(cfg, env, policy, out, progress=False)
+    finally:
+        sys.setprofile(None)
+    return recorder.calls
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--algo", default="dlsrl", help="the tiny run's algorithm (configs.train.ALGOS)")
+    p.add_argument("--json", default=None, help="write the counts (and with --walk the walk) here")
+    p.add_argument("--walk", action="store_true", help="print every kept call: caller -> callee")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as out:
+        calls = tiny_training(args.algo, pathlib.Path(out))
+    result = count_moves(calls, "dlsrl_jax/driver.py")
+    if args.walk:
+        for caller_module, caller, callee_module, callee in calls:
+            print(f"{caller_module}:{caller} -> {callee_module}:{callee}")
+    print(json.dumps(result, indent=1))
+    if args.json:
+        walk = [dict(zip(("caller_module", "caller", "callee_module", "callee"), c)) for c in calls]
+        pathlib.Path(args.json).write_text(json.dumps({**result, **({"walk": walk} if args.walk else {})}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
