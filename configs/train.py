@@ -35,8 +35,6 @@ from configs import presets as presets_lib
 from configs import settings as settings_lib
 from configs import tasks as tasks_lib
 from configs.settings import setting
-from dlsrl_jax.adapter import ADAPTERS, CRITIC_INPUTS, SCHEDULE_ORIGINS, AdapterSpec
-from dlsrl_jax.precision import MATMUL_DTYPES
 
 ALGOS = ("dlsrl", "dsrl", "dlsrl_rep", "dsrl_sac", "base", "jsrl", "dppo")
 # The algorithms with a u branch (representation latent, mapper, injection; Eqs. 5 and 8).
@@ -46,8 +44,19 @@ EVAL_MODES = ("sample", "mean")
 LATENT_REGULARISERS = ("entropy", "prior_kl")
 TD_REGULARISERS = ("soft", "none")
 MAPPER_BOUNDS = ("none", "tanh")
-
-_ADAPTER = AdapterSpec()
+# Compute precisions of the matmuls (`matmul_dtype`; dlsrl_jax/precision.py).
+MATMUL_DTYPES = ("float32", "bfloat16")
+# How u reaches the generator (`adapter`; dlsrl_jax/algos/dlsrl/injection.py).
+ADAPTERS = ("published", "plain")
+# What Q_lat reads of the published adapter (`latent_critic_input`): "codes" (the authors' code:
+# the 45 latent numbers, the adapter's 17 scaled by critic_effect_scale * s(t)) or "features" (the
+# paper's Q_lat(o, z, f): with the published adapter the delta itself, scaled by critic_effect_scale).
+CRITIC_INPUTS = ("codes", "features")
+# Where the published schedule's t starts counting (`adapter_schedule_origin`): "first_update" (the
+# authors' code: online chunk transitions, SB3's num_timesteps after the initial rollouts) or "start"
+# (every chunk transition from step 0, the initial rollouts included: the earlier reading, kept for
+# the runs made with it).
+SCHEDULE_ORIGINS = ("first_update", "start")
 _PUBLISHED = "published adapter: "
 
 
@@ -406,7 +415,7 @@ class TrainConfig:
     # ---- the authors' code (DSRL-NA, ajwagen/dsrl; DLSRL's published adapter, xianchaoxiu/DLSRL);
     # `legacy` is the earlier behaviour, kept as an option (docs/training.md, "Faithful to the
     # authors' code"). Static (compiled in). The adapter settings take their task's value
-    # (configs/tasks.py) unless set; the defaults here are dlsrl_jax/adapter.py's (DLSRL's Lift).
+    # (configs/tasks.py) unless set; the defaults here are DLSRL's Lift values.
     adapter: str = setting(
         "published",
         choices=ADAPTERS,
@@ -417,7 +426,7 @@ class TrainConfig:
         "only",
     )
     latent_critic_input: str = setting(
-        _ADAPTER.critic_input,
+        "features",
         choices=CRITIC_INPUTS,
         group="published",
         legacy="codes",
@@ -495,82 +504,82 @@ class TrainConfig:
         help="the initial random rollouts' z ~ N(0, I) clipped to [-c, c] (DLSRL: 1.5); 0: not clipped (DSRL)",
     )
     gate_max: float = setting(
-        _ADAPTER.gate_max,
+        0.2,
         range=(0.0, 100.0),
         group="published",
         help=_PUBLISHED + "gate(g) = gate_max * sigmoid(gate_logit_scale g + gate_logit_bias)",
     )
     gate_logit_scale: float = setting(
-        _ADAPTER.gate_logit_scale, range=(0.0, 1000.0), group="published", help=_PUBLISHED + "the gate's logit scale"
+        5.0, range=(0.0, 1000.0), group="published", help=_PUBLISHED + "the gate's logit scale"
     )
     gate_logit_bias: float = setting(
-        _ADAPTER.gate_logit_bias,
+        -2.5,
         range=(-1000.0, 1000.0),
         group="published",
         help=_PUBLISHED + "the gate's logit bias (a gate code of 0 gives gate_max * sigmoid(bias))",
     )
     feature_scale: float = setting(
-        _ADAPTER.feature_scale,
+        0.25,
         range=(0.0, 1000.0),
         group="published",
         help=_PUBLISHED + "f is bounded as tanh(feature_scale f)",
     )
     feature_init_std: float = setting(
-        _ADAPTER.feature_init_std,
+        1e-3,
         range=(0.0, 1.0),
         group="published",
         help=_PUBLISHED + "std of the mapper's output-layer init",
     )
     control_log_std_init: float = setting(
-        _ADAPTER.control_log_std_init,
+        -2.0,
         range=(-20.0, 2.0),
         group="published",
         help=_PUBLISHED + "the control and gate codes' initial log std (added to the actor's output)",
     )
     critic_effect_scale: float = setting(
-        _ADAPTER.critic_effect_scale,
+        20.0,
         range=(0.0, 1e5),
         group="published",
         help=_PUBLISHED + "multiplies the adapter's part of Q_lat's input (DLSRL: Lift 20, Can 100)",
     )
     adapter_l2: float = setting(
-        _ADAPTER.l2,
+        5e-2,
         range=(0.0, 1e4),
         group="published",
         help=_PUBLISHED + "actor-loss penalty on tanh(feature_scale f)^2",
     )
     adapter_gate_l1: float = setting(
-        _ADAPTER.gate_l1, range=(0.0, 1e4), group="published", help=_PUBLISHED + "actor-loss penalty on the gate"
+        1e-1, range=(0.0, 1e4), group="published", help=_PUBLISHED + "actor-loss penalty on the gate"
     )
     control_code_l2: float = setting(
-        _ADAPTER.control_l2, range=(0.0, 1e4), group="published", help=_PUBLISHED + "actor-loss penalty on u^2"
+        5e-2, range=(0.0, 1e4), group="published", help=_PUBLISHED + "actor-loss penalty on u^2"
     )
     gate_code_l2: float = setting(
-        _ADAPTER.gate_code_l2,
+        5e-1,
         range=(0.0, 1e4),
         group="published",
         help=_PUBLISHED + "actor-loss penalty on the gate code^2",
     )
     adapter_gradient_scale: float = setting(
-        _ADAPTER.gradient_scale,
+        0.5,
         range=(0.0, 100.0),
         group="published",
         help=_PUBLISHED + "scales the gradient reaching the actor through the adapter codes",
     )
     adapter_warmup: int = setting(
-        _ADAPTER.warmup,
+        10_000,
         range=(0, 10**10),
         group="published",
         help=_PUBLISHED + "chunk transitions (all training envs, counted from --adapter-schedule-origin) with s(t) = 0",
     )
     adapter_ramp: int = setting(
-        _ADAPTER.ramp,
+        75_000,
         range=(0, 10**10),
         group="published",
         help=_PUBLISHED + "chunk transitions over which s(t) then rises linearly to lambda_inj",
     )
     adapter_schedule_origin: str = setting(
-        _ADAPTER.schedule_origin,
+        "first_update",
         choices=SCHEDULE_ORIGINS,
         group="published",
         legacy="start",
@@ -617,6 +626,10 @@ class TrainConfig:
         """Evaluation intervals of the run (steps rounded up to whole intervals)."""
         per = self.iterations_per_interval(horizon) * self.chunk_env_steps(horizon)
         return max(1, math.ceil(self.steps / per))
+
+    def injected_blocks(self) -> tuple[int, ...] | None:
+        """--inject-blocks as block indices, None for every block (validate has checked the string)."""
+        return parse_inject_blocks(self.inject_blocks)
 
     def float_hparams(self) -> dict[str, float]:
         """The sweepable floats' values (the agents' Hparams pytree before a sweep's grid)."""
@@ -714,7 +727,7 @@ PUBLISHED_SETTINGS: dict[str, tuple[type, tuple, str]] = _table("published")
 LEGACY_VALUES: dict[str, object] = {
     name: s.legacy for name, s in SETTINGS.items() if s.legacy is not settings_lib.NO_LEGACY
 }
-# The adapter settings a task sets (configs/tasks.py TaskDefaults.adapter), in declaration order.
+# The adapter settings a task sets (configs/tasks.py Task.adapter), in declaration order.
 TASK_ADAPTER_FIELDS: tuple[str, ...] = tuple(
     name for name in SETTINGS if any(name in t.adapter for t in tasks_lib.TASKS.values())
 )
@@ -789,7 +802,7 @@ SCALED_SCHEDULE_FIELDS = ("adapter_warmup", "adapter_ramp")
 _BUDGET_FIELDS = ("steps", "num_envs", "initial_rollout_iterations")
 
 
-def task_values(task: tasks_lib.TaskDefaults) -> dict[str, Any]:
+def task_values(task: tasks_lib.Task) -> dict[str, Any]:
     """The fields a task sets itself (below the presets): its discount and its adapter settings."""
     return {"discount": task.discount, **task.adapter}
 
@@ -807,13 +820,11 @@ def resolve(env: str, preset: str = "auto", preset_values: dict | None = None, *
     preset itself (below the algorithm preset): how the experiments' cpu_plain scale runs the
     earlier cpu preset.
     """
-    if env not in tasks_lib.TASKS:
-        raise ValueError(f"unknown env {env!r}; known envs: {sorted(tasks_lib.TASKS)}")
+    task = tasks_lib.task(env)
     if preset == "auto":
         preset = presets_lib.auto_preset()
     if preset not in presets_lib.PRESETS:
         raise ValueError(f"unknown preset {preset!r}; allowed: {list(presets_lib.PRESET_NAMES)} or auto")
-    task = tasks_lib.TASKS[env]
     values: dict[str, Any] = {"env": env, "preset": preset, **task_values(task)}
     algo_preset = presets_lib.ALGO_PRESETS.get(overrides.get("algo") or TrainConfig.algo, {})
     scale_preset = {**presets_lib.PRESETS[preset], **(preset_values or {})}
@@ -828,7 +839,7 @@ def resolve(env: str, preset: str = "auto", preset_values: dict | None = None, *
     return validate(TrainConfig(**settings_lib.nest(TrainConfig, values)))
 
 
-def _preset_budget(scale_preset: dict[str, Any], task: tasks_lib.TaskDefaults) -> dict[str, int]:
+def _preset_budget(scale_preset: dict[str, Any], task: tasks_lib.Task) -> dict[str, int]:
     """The scale preset's steps, num_envs and initial_rollout_iterations ("task": the task's value,
     configs/tasks.py; unset: TrainConfig's default), whatever the caller or an algorithm preset sets."""
     defaults = settings_lib.defaults_of(TrainConfig)
@@ -858,13 +869,13 @@ def _scale_adapter_schedule(values: dict[str, Any], task, overrides: dict, prese
             values[name] = int(round(values[name] * ratio))
 
 
-def _online_budget_ratio(preset_budget: dict[str, int], task: tasks_lib.TaskDefaults) -> float:
+def _online_budget_ratio(preset_budget: dict[str, int], task: tasks_lib.Task) -> float:
     """The preset's online chunk transitions over DLSRL's (the task's budget at 50 envs: 400,000)."""
     published = tasks_lib.online_transitions(task.steps, tasks_lib.PUBLISHED_NUM_ENVS, task.initial_rollout_iterations)
     return tasks_lib.online_transitions(**preset_budget) / published
 
 
-def _initial_rollouts_ratio(values: dict[str, Any], task: tasks_lib.TaskDefaults) -> float:
+def _initial_rollouts_ratio(values: dict[str, Any], task: tasks_lib.Task) -> float:
     """This run's initial-rollout chunk transitions over DLSRL's 1,501 x 50 (the "start" origin's rule)."""
     initial = values.get("initial_rollout_iterations", TrainConfig.initial_rollout_iterations)
     envs = values.get("num_envs", TrainConfig.num_envs)

@@ -35,38 +35,33 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-ADAPTERS = ("published", "plain")
-# What Q_lat reads of the adapter: "codes" (the authors' code: the 45 latent numbers, the
-# adapter's 17 scaled by critic_effect_scale * s(t)) or "features" (the paper's Q_lat(o, z, f):
-# with the published adapter the delta itself, scaled by critic_effect_scale).
-CRITIC_INPUTS = ("codes", "features")
-# Where the schedule's t starts counting: "first_update" (the authors' code: online chunk
-# transitions, SB3's num_timesteps after the initial rollouts) or "start" (every chunk transition
-# from step 0, the initial rollouts included: the earlier reading, kept for the runs made with it).
-SCHEDULE_ORIGINS = ("first_update", "start")
+from configs.train import CRITIC_INPUTS, SCHEDULE_ORIGINS, TrainConfig
+
 GATE_DIM = 1
+_DEFAULT = TrainConfig()  # the published adapter's defaults are declared once, as TrainConfig's settings
 
 
 @dataclasses.dataclass(frozen=True)
 class AdapterSpec:
-    """Static settings of the published adapter (declared as TrainConfig fields in configs/train.py)."""
+    """Static settings of the published adapter: TrainConfig's settings of the same meaning (configs/train.py
+    declares each once; spec_from_config copies a run's), under the names of the formulas below."""
 
-    gate_max: float = 0.2
-    gate_logit_scale: float = 5.0
-    gate_logit_bias: float = -2.5
-    feature_scale: float = 0.25
-    feature_init_std: float = 1e-3
-    control_log_std_init: float = -2.0
-    critic_effect_scale: float = 20.0
-    l2: float = 5e-2  # on tanh(feature_scale f)^2 (adapter_l2)
-    gate_l1: float = 1e-1  # on gate(g) (adapter_gate_l1)
-    control_l2: float = 5e-2  # on u^2 (control_code_l2)
-    gate_code_l2: float = 5e-1  # on g^2 (gate_code_l2)
-    gradient_scale: float = 0.5
-    warmup: int = 10_000  # chunk transitions of all training envs (schedule_transitions)
-    ramp: int = 75_000
-    critic_input: str = "features"  # what Q_lat reads of the adapter (CRITIC_INPUTS)
-    schedule_origin: str = "first_update"  # where the schedule's count starts (SCHEDULE_ORIGINS)
+    gate_max: float = _DEFAULT.gate_max
+    gate_logit_scale: float = _DEFAULT.gate_logit_scale
+    gate_logit_bias: float = _DEFAULT.gate_logit_bias
+    feature_scale: float = _DEFAULT.feature_scale
+    feature_init_std: float = _DEFAULT.feature_init_std
+    control_log_std_init: float = _DEFAULT.control_log_std_init
+    critic_effect_scale: float = _DEFAULT.critic_effect_scale
+    l2: float = _DEFAULT.adapter_l2  # on tanh(feature_scale f)^2
+    gate_l1: float = _DEFAULT.adapter_gate_l1  # on gate(g)
+    control_l2: float = _DEFAULT.control_code_l2  # on u^2
+    gate_code_l2: float = _DEFAULT.gate_code_l2  # on g^2
+    gradient_scale: float = _DEFAULT.adapter_gradient_scale
+    warmup: int = _DEFAULT.adapter_warmup  # chunk transitions of all training envs (schedule_transitions)
+    ramp: int = _DEFAULT.adapter_ramp
+    critic_input: str = _DEFAULT.latent_critic_input  # what Q_lat reads of the adapter (CRITIC_INPUTS)
+    schedule_origin: str = _DEFAULT.adapter_schedule_origin  # where the schedule's count starts (SCHEDULE_ORIGINS)
 
     def __post_init__(self):
         for name, allowed in (("critic_input", CRITIC_INPUTS), ("schedule_origin", SCHEDULE_ORIGINS)):

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import envs
+from configs import tasks as tasks_lib
 from dlsrl_jax import provenance
 from envs import experts
 
@@ -70,8 +71,7 @@ def collect(
     env_name: str, episodes: int, quality: str = "clean", seed: int = 0, chunk: int = 16, progress: bool = True
 ) -> dict:
     """Roll out `episodes` expert episodes; returns the .npz arrays as a dict."""
-    if env_name not in envs.ENV_NAMES:
-        raise ValueError(f"unknown env {env_name!r}; available: {', '.join(envs.ENV_NAMES)}")
+    tasks_lib.task(env_name)  # a ValueError naming the known tasks
     if quality not in experts.QUALITIES:
         raise ValueError(f"quality must be one of {experts.QUALITIES}, got {quality!r}")
     if episodes < 1:

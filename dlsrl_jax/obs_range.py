@@ -57,11 +57,12 @@ def write(policy_dir: str | pathlib.Path, observations: np.ndarray, source: dict
 
 
 def main(argv: list[str] | None = None) -> int:
+    from configs import tasks as tasks_lib
     from dlsrl_jax import data as data_lib
     from dlsrl_jax.generator import checkpoint
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--env", required=True, choices=checkpoint.ENV_NAMES, help="task whose policies get the range")
+    p.add_argument("--env", required=True, choices=tasks_lib.ENV_NAMES, help="task whose policies get the range")
     p.add_argument(
         "--data", required=True, help="demonstrations .npz (collected with the policy's recipe when missing)"
     )

@@ -10,8 +10,8 @@ today's computation, unchanged bit for bit (these helpers then do exactly what
 the code did before the switch existed).
 
 The name travels as static configuration (TransformerConfig.matmul_dtype,
-AgentSpec.matmul_dtype, TrainConfig.matmul_dtype), never as global state.
-This module imports nothing of the project, so configs/ can import it.
+AgentSpec.matmul_dtype, TrainConfig.matmul_dtype), never as global state; the
+allowed names are configs.train.MATMUL_DTYPES.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ import functools
 import jax
 import jax.numpy as jnp
 
-MATMUL_DTYPES = ("float32", "bfloat16")
+from configs.train import MATMUL_DTYPES
+
 _COMPUTE = {"float32": jnp.float32, "bfloat16": jnp.bfloat16}
 
 

@@ -38,10 +38,11 @@ import optax
 from tqdm.auto import tqdm
 
 from configs.pretrain import SMOKE_OVERRIDES, PretrainRecipe, recipe_for
+from configs.tasks import ENV_NAMES
 from dlsrl_jax import io as io_lib
 from dlsrl_jax import provenance
 from dlsrl_jax.generator import normalizer
-from dlsrl_jax.generator.checkpoint import ENV_NAMES, POLICIES_DIR, policy_dir, save_policy
+from dlsrl_jax.generator.checkpoint import POLICIES_DIR, policy_dir, save_policy
 from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, init_policy
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -1,28 +1,25 @@
 """Vectorised MuJoCo MJX ports of robomimic Lift, PickPlaceCan and NutAssemblySquare.
 
 `make(name, **overrides)` builds an environment; `expert(name, quality)` returns
-the scripted demonstrator for it.  See docs/envs.md.
+the scripted demonstrator for it. Which class and expert a task name means is the
+task registry's (configs/tasks.py); they are imported on first use, since the
+envs pull in MuJoCo. See docs/envs.md.
 """
 
 from __future__ import annotations
 
-ENV_NAMES = ("lift_mjx", "can_mjx", "square_mjx")
+import importlib
+
+from configs.tasks import ENV_NAMES, task
 
 
-def _env_class(name: str):
-    if name == "lift_mjx":
-        from envs.lift import Lift
+def _named(path: str):
+    """The object a registry path "module:attribute" names."""
+    module, attribute = path.split(":")
+    return getattr(importlib.import_module(module), attribute)
 
-        return Lift
-    if name == "can_mjx":
-        from envs.can import Can
 
-        return Can
-    if name == "square_mjx":
-        from envs.square import Square
-
-        return Square
-    raise ValueError(f"unknown environment {name!r}; available: {', '.join(ENV_NAMES)}")
+__all__ = ["ENV_NAMES", "expert", "make"]
 
 
 def make(name: str, **overrides):
@@ -36,7 +33,7 @@ def make(name: str, **overrides):
 
     from envs import scene
 
-    cls = _env_class(name)
+    cls = _named(task(name).env_class)
     phys_fields = {f.name for f in dataclasses.fields(scene.PhysicsOptions)}
     allowed = {"reward", "physics"} | phys_fields
     unknown = sorted(set(overrides) - allowed)
@@ -58,4 +55,4 @@ def expert(name: str, quality: str = "clean"):
     """
     from envs import experts
 
-    return experts.make_expert(name, quality)
+    return experts.make_expert(_named(task(name).expert), quality)

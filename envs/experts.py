@@ -229,9 +229,6 @@ def square_policy(obs, op: Operator):
     return _pose_action(eef, hand, target, yaw_cmd, grip, op.speed), held & ~release
 
 
-_POLICIES = {"lift_mjx": lift_policy, "can_mjx": can_policy, "square_mjx": square_policy}
-
-
 def _noisy(action, held, op: Operator, step, rng):
     """Apply an operator's imperfections to a clean action at control step `step`.
 
@@ -262,12 +259,11 @@ def operator_of(state, quality: str) -> Operator:
     return sample_operator(jax.random.fold_in(state.info["episode_key"], 17))
 
 
-def make_expert(name: str, quality: str = "clean"):
-    if name not in _POLICIES:
-        raise ValueError(f"no expert for {name!r}; available: {sorted(_POLICIES)}")
+def make_expert(policy, quality: str = "clean"):
+    """The expert `(state, rng) -> action` of a task's clean `policy(obs, operator)` (its registry
+    entry, configs/tasks.py) at `quality`: the clean operator, or each episode's MH operator."""
     if quality not in QUALITIES:
         raise ValueError(f"quality must be one of {QUALITIES}, got {quality!r}")
-    policy = _POLICIES[name]
 
     def expert(state, rng):
         op = operator_of(state, quality)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from configs.train import TrainConfig, parse_inject_blocks
+from configs.train import TrainConfig
 from dlsrl_jax import adapter as adapter_lib
 from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos.dlsrl.injection import adapter_features, injection_delta, with_injection_scale
@@ -28,9 +28,11 @@ from dlsrl_jax.algos.off_policy import replay_updates
 
 def inject_mask_from(cfg: TrainConfig, policy):
     """(num_blocks,) float mask of the blocks after which delta is added; None = all."""
-    blocks = parse_inject_blocks(cfg.inject_blocks, policy.num_blocks)
+    blocks = cfg.injected_blocks()
     if blocks is None:
         return None
+    if max(blocks) >= policy.num_blocks:
+        raise ValueError(f"--inject-blocks={cfg.inject_blocks!r}: indices must be in [0, {policy.num_blocks})")
     return jnp.asarray([1.0 if i in blocks else 0.0 for i in range(policy.num_blocks)], jnp.float32)
 
 

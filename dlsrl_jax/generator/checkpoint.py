@@ -19,13 +19,13 @@ import jax
 import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
+from configs import tasks as tasks_lib
 from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, GeneratorConfig
 from dlsrl_jax.generator.transformer import init_transformer
 from dlsrl_jax.io import to_jsonable
 
 FORMAT_VERSION = 1
 POLICIES_DIR = pathlib.Path(__file__).resolve().parent.parent / "policies"
-ENV_NAMES = ("lift_mjx", "can_mjx", "square_mjx")
 
 
 class CheckpointError(RuntimeError):
@@ -125,8 +125,7 @@ def read_obs_range(path: pathlib.Path) -> dict | None:
 
 def load(env_name: str, kind: str, root: str | pathlib.Path | None = None) -> FrozenPolicy:
     """The shipped frozen base policy for `env_name` ("lift_mjx", ...) and `kind`."""
-    if env_name not in ENV_NAMES:
-        raise ValueError(f"env_name={env_name!r} is not one of {ENV_NAMES}.")
+    tasks_lib.task(env_name)  # a ValueError naming the known tasks
     if kind not in KINDS:
         raise ValueError(f"kind={kind!r} is not one of {KINDS}.")
     return load_policy(policy_dir(env_name, kind, root), regenerate=regenerate_command(env_name, kind))

@@ -72,7 +72,7 @@ class TransformerConfig:
     num_heads: int = 4
     mlp_ratio: int = 4
     time_embed_dim: int = 64  # sinusoidal features before the time MLP
-    matmul_dtype: str = "float32"  # "float32" or "bfloat16" (precision.MATMUL_DTYPES)
+    matmul_dtype: str = "float32"  # "float32" or "bfloat16" (configs.train.MATMUL_DTYPES)
 
     def __post_init__(self):
         precision.check_matmul_dtype(self.matmul_dtype)

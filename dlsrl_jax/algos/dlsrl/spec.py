@@ -33,7 +33,7 @@ class AgentSpec:
     batch_size: int = 64
     latent_regulariser: str = "entropy"  # "entropy" (paper) or "prior_kl" (KL to N(0, I))
     td_regulariser: str = "soft"  # "soft": the TD target subtracts alpha x the regulariser; "none": not
-    matmul_dtype: str = "float32"  # compute precision of the MLPs' matmuls (precision.MATMUL_DTYPES)
+    matmul_dtype: str = "float32"  # compute precision of the MLPs' matmuls (configs.train.MATMUL_DTYPES)
     # The published adapter's settings; None: the plain adapter delta = lambda_inj f (Eq. 8)
     adapter: adapter_lib.AdapterSpec | None = None
     # The actor's and critics' observation normaliser (min-max to [-1, 1]); None: raw observations
