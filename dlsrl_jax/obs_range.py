@@ -6,9 +6,10 @@ keeps its own normaliser (dlsrl_jax/generator/normalizer.py). The statistics shi
 base policy as `agent_obs_range.json` beside its checkpoint, computed from the recipe's
 demonstrations (the same expert, quality, episodes and seed as its pretraining data):
 
-    python -m dlsrl_jax.obs_range --env=lift_mjx --data=data/lift_mjx_mh_50ep_seed0.npz
+    python -m dlsrl_jax.pretrain.agent_obs_range --env=lift_mjx --data=data/lift_mjx_mh_50ep_seed0.npz
 
-(the data file is collected when missing). A feature whose demonstrations span less than
+(the data file is collected when missing). This module is the range itself (numpy only; the
+checkpoint loader reads it), the command that writes it is part of pretraining. A feature whose demonstrations span less than
 2 * MIN_HALF_RANGE (a cube's quaternion components that stay near 0 while it rests flat)
 gets that half-range, so that a state the demonstrations never reached maps to a few units
 instead of thousands. Observations outside the demonstrations' range map outside [-1, 1]:
@@ -17,7 +18,6 @@ nothing is clipped, as in DPPO.
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 
@@ -54,32 +54,3 @@ def write(policy_dir: str | pathlib.Path, observations: np.ndarray, source: dict
     path = pathlib.Path(policy_dir) / FILE_NAME
     path.write_text(json.dumps({**fit(observations), "source": source}, indent=1) + "\n")
     return path
-
-
-def main(argv: list[str] | None = None) -> int:
-    from configs import tasks as tasks_lib
-    from dlsrl_jax import data as data_lib
-    from dlsrl_jax.generator import checkpoint
-
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--env", required=True, choices=tasks_lib.ENV_NAMES, help="task whose policies get the range")
-    p.add_argument(
-        "--data", required=True, help="demonstrations .npz (collected with the policy's recipe when missing)"
-    )
-    p.add_argument("--root", default=None, help="policies folder (default: the shipped dlsrl_jax/policies)")
-    args = p.parse_args(argv)
-    for kind in ("diffusion", "flow"):
-        directory = checkpoint.policy_dir(args.env, kind, args.root)
-        recipe = checkpoint.read_metadata(directory)["metadata"]["recipe"]
-        demos = data_lib.load_or_collect(
-            args.env, recipe["episodes"], recipe["quality"], recipe["data_seed"], args.data
-        )
-        meta = json.loads(demos["metadata"])
-        source = {k: meta[k] for k in ("env", "quality", "episodes", "seed", "versions")}
-        source["steps"] = int(len(demos["observations"]))
-        print(f"wrote {write(directory, demos['observations'], source)}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -13,6 +13,7 @@ import pytest
 from configs.pretrain import recipe_for
 from dlsrl_jax import pretrain
 from dlsrl_jax.generator import init_policy, normalizer
+from dlsrl_jax.pretrain import run as pretrain_run
 
 OBS_DIM = 4
 SMALL = dict(width=32, num_blocks=2, num_heads=2, mlp_ratio=2, time_embed_dim=16)
@@ -182,9 +183,9 @@ def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninter
     path, identity = tmp_path / "latest", {"recipe": recipe.to_dict()}
 
     def save_and_stop(p, steps_done, state, losses):
-        run = pretrain._Progress((0.1, 0.3))
+        run = pretrain_run.RunRecord((0.1, 0.3))
         run.add({"success_rate": 0.2, "steps": steps_done}, p)
-        pretrain._save_resume(path, identity, state, losses, run, recipe.steps, policy.params)
+        pretrain_run.save_resume(path, identity, state, losses, run, recipe.steps, policy.params)
         raise KeyboardInterrupt  # the process is stopped here
 
     with pytest.raises(KeyboardInterrupt):
@@ -200,8 +201,8 @@ def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninter
             progress=False,
         )
     like = pretrain.make_train_fns(policy, recipe, 20)[0](key)
-    run = pretrain._Progress((0.1, 0.3))
-    state, losses = pretrain._load_resume(path, identity, like, policy, recipe.steps, run)
+    run = pretrain_run.RunRecord((0.1, 0.3))
+    state, losses = pretrain_run.load_resume(path, identity, like, policy, recipe.steps, run)
     assert int(state.step) == 40 and losses.shape == (40,)
     assert run.probes == [{"success_rate": 0.2, "steps": 40}] and run.best[0]["steps"] == 40
     resumed, resumed_losses = pretrain.train_policy(
@@ -210,13 +211,13 @@ def test_pretraining_stopped_and_resumed_from_its_saved_state_matches_an_uninter
     np.testing.assert_array_equal(resumed_losses, whole_losses)
     jax.tree.map(np.testing.assert_array_equal, resumed.params, whole.params)
     with pytest.raises(ValueError, match="other settings"):
-        pretrain._load_resume(
+        pretrain_run.load_resume(
             path,
             {"recipe": recipe_for("lift_mjx", steps=61).to_dict()},
             like,
             policy,
             recipe.steps,
-            pretrain._Progress((0.1, 0.3)),
+            pretrain_run.RunRecord((0.1, 0.3)),
         )
     with pytest.raises(ValueError, match="--steps-per-call"):
         pretrain.train_policy(

@@ -70,7 +70,7 @@
 #   episodes; killed after PRETRAIN_TIMEOUT (default 540). Returns policies.tar (checkpoints with
 #   their metadata) and pretrain_<task>_<gen>.log.
 #     PRETRAIN_ARGS  more pretrain flags for every process, e.g. Can's GPU recipe of
-#                    configs/pretrain.py: "--batch-size=256 --steps=20000 --warmup-steps=500
+#                    configs/tasks.py: "--batch-size=256 --steps=20000 --warmup-steps=500
 #                    --probe-first=250 --probe-every=2000 --eval-episodes=200"
 #     EXTRA_diffusion / EXTRA_flow  more flags for that generator's processes, e.g.
 #                    EXTRA_flow="--probe-every=800 --probe-first=0 --steps-per-call=50"

@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import orbax.checkpoint as ocp
 
 from configs import tasks as tasks_lib
+from dlsrl_jax import obs_range as obs_range_lib
 from dlsrl_jax.generator.policy import KINDS, FrozenPolicy, GeneratorConfig
 from dlsrl_jax.generator.transformer import init_transformer
 from dlsrl_jax.io import to_jsonable
@@ -110,17 +111,10 @@ def load_policy(path: str | pathlib.Path, *, regenerate: str | None = None) -> F
     if not all(bool(jnp.all(jnp.isfinite(x))) for x in leaves):
         raise CheckpointError(f"The base-policy checkpoint at {path} holds NaN/inf values.{hint}")
     metadata = dict(meta.get("metadata", {}))
-    obs_range = read_obs_range(path)
+    obs_range = obs_range_lib.read(path)
     if obs_range is not None:  # the agents' observation normaliser (dlsrl_jax/obs_range.py)
         metadata["agent_obs_range"] = obs_range
     return FrozenPolicy(params=params, config=config, metadata=metadata)
-
-
-def read_obs_range(path: pathlib.Path) -> dict | None:
-    """agent_obs_range.json beside a checkpoint (dlsrl_jax/obs_range.py), or None."""
-    from dlsrl_jax import obs_range
-
-    return obs_range.read(path)
 
 
 def load(env_name: str, kind: str, root: str | pathlib.Path | None = None) -> FrozenPolicy:
