@@ -4,7 +4,7 @@ Each part is its own jitted program, timed as the median of `--repeats` calls af
 on random replay rows and the shipped generator:
 
   iteration     one iteration's learning: UTD updates (TD, actor, alpha, targets), then the
-                distillation steps (DSRL's schedule), i.e. what `algos.off_policy.replay_updates` runs
+                distillation steps (DSRL's schedule), i.e. what `algos.dlsrl.update.replay_updates` runs
   update        one update_step without distillation (TD + actor + alpha + Polyak)
   distill       one distillation step (its decode, Q_act, Q_lat's loss, gradient and Adam step)
   distillation  an iteration's --distill-steps distillation steps one after another (DSRL's schedule,
@@ -117,7 +117,7 @@ def setup(cfg, policy):
 
 def part_programs(cfg, policy, env, programs, hp, state):
     from dlsrl_jax import replay as replay_lib
-    from dlsrl_jax.algos import common, dlsrl_family, off_policy
+    from dlsrl_jax.algos import common
     from dlsrl_jax.algos.dlsrl import injection as injection_lib
     from dlsrl_jax.algos.dlsrl import latents as latents_lib
     from dlsrl_jax.algos.dlsrl import losses as losses_lib
@@ -131,28 +131,29 @@ def part_programs(cfg, policy, env, programs, hp, state):
     batch = replay_lib.sample_rows(state.buffer, key, cfg.batch_size)
     params, opt = state.params, state.opt
     lat = latents_lib.actor_latents(spec, params.actor, hp, batch["obs"], key)
-    lat_hat, adapter_in = losses_lib.distillation_latents(spec, params, hp, batch["obs"], key)
-    a_hat = injection_lib.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat_hat, None)
+    scale = hp.lambda_inj  # the configured injection scale (the parts are timed, not scheduled)
+    lat_hat, adapter_in = losses_lib.distillation_latents(spec, params, hp, scale, batch["obs"], key)
+    a_hat = injection_lib.generate_actions(spec, policy, gen, params.mapper, scale, batch["obs"], lat_hat, None)
     target = jnp.zeros((cfg.batch_size,))
-    inject = dlsrl_family.inject_mask_from(cfg, policy)
+    inject = injection_lib.inject_mask_from(cfg, policy)
 
     def iteration(state):
         return algo.update(state, hp, gen, key)[0].params
 
     def update(params, opt):
-        return update_lib.update_step(spec, policy, inject, params, opt, hp, gen, batch, key, distill=False)[0]
+        return update_lib.update_step(spec, policy, inject, params, opt, hp, scale, gen, batch, key, distill=False)[0]
 
     def distill(params, opt):
-        return update_lib.distill_step(spec, policy, inject, params, opt, hp, gen, batch["obs"], key)[0]
+        return update_lib.distill_step(spec, policy, inject, params, opt, hp, scale, gen, batch["obs"], key)[0]
 
     def distillation(batched):  # an iteration's distill_steps steps (DSRL's schedule), one by one or batched
         steps_spec = dataclasses.replace(spec, distill_steps_after=cfg.distill_steps, distill_batched=batched)
-        return lambda params, opt: off_policy.distillation_steps(
-            steps_spec, policy, inject, state.buffer, params, opt, hp, gen, key
+        return lambda params, opt: update_lib.distillation_steps(
+            steps_spec, policy, inject, state.buffer, params, opt, hp, scale, gen, key
         )[0]
 
     def decode(params):
-        return injection_lib.generate_actions(spec, policy, gen, params.mapper, hp, batch["obs"], lat, inject)
+        return injection_lib.generate_actions(spec, policy, gen, params.mapper, scale, batch["obs"], lat, inject)
 
     def critic(params, opt):
         loss, g = jax.value_and_grad(lambda p: losses_lib.critic_loss(spec, p, batch, target))(params.q_act)
@@ -169,7 +170,7 @@ def part_programs(cfg, policy, env, programs, hp, state):
 
     def actor(params, opt):
         (loss, _), g = jax.value_and_grad(
-            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, batch["obs"], key),
+            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale, batch["obs"], key),
             has_aux=True,
         )((params.actor, params.mapper))
         return common.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr)

@@ -67,16 +67,17 @@ def part_programs(spec, policy, hp, params, opt, gen_params, batch, key):
     from dlsrl_jax.algos.dlsrl import update as update_lib
 
     lat_next = latents_lib.actor_latents(spec, params.actor, hp, batch["next_obs"], key)
-    lat_hat, f_hat = losses_lib.distillation_latents(spec, params, hp, batch["obs"], key)
-    a_hat = injection_lib.generate_actions(spec, policy, gen_params, params.mapper, hp, batch["obs"], lat_hat, None)
+    scale = hp.lambda_inj  # the configured injection scale (the parts are timed, not scheduled)
+    lat_hat, f_hat = losses_lib.distillation_latents(spec, params, hp, scale, batch["obs"], key)
+    a_hat = injection_lib.generate_actions(spec, policy, gen_params, params.mapper, scale, batch["obs"], lat_hat, None)
     target = jnp.zeros((batch["obs"].shape[0],))
 
     def update(params, opt, batch, key):
-        return update_lib.update_step(spec, policy, None, params, opt, hp, gen_params, batch, key)[2]
+        return update_lib.update_step(spec, policy, None, params, opt, hp, scale, gen_params, batch, key)[2]
 
     def decode(params, batch):
         return injection_lib.joint_decode(
-            spec, policy, gen_params, params.mapper, hp, batch["next_obs"], lat_next, batch["obs"], lat_hat, None
+            spec, policy, gen_params, params.mapper, scale, batch["next_obs"], lat_next, batch["obs"], lat_hat, None
         )
 
     def td_step(params, opt, batch):
@@ -92,7 +93,7 @@ def part_programs(spec, policy, hp, params, opt, gen_params, batch, key):
 
     def actor(params, opt, batch, key):
         (loss, _), g = jax.value_and_grad(
-            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, batch["obs"], key),
+            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale, batch["obs"], key),
             has_aux=True,
         )((params.actor, params.mapper))
         return common.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr), loss

@@ -13,9 +13,8 @@ from test_loop_toyenv import tiny_policy
 from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import driver, replay
-from dlsrl_jax.algos.dlsrl.distributions import ScaledTanhNormal
 from dlsrl_jax.algos.dlsrl.injection import adapter_features, generate_actions, injection_delta
-from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents
+from dlsrl_jax.algos.dlsrl.latents import Latents, ScaledTanhNormal, actor_latents
 from dlsrl_jax.algos.dlsrl.losses import (
     actor_loss,
     alpha_loss,
@@ -92,9 +91,9 @@ def test_update_step_shapes_and_finite(policy, algo):
     hp = _hp()
     params, opt = init_agent(spec, jax.random.PRNGKey(0), hp)
     batch = _batch(spec, jax.random.PRNGKey(1))
-    new, new_opt, m = jax.jit(lambda p, o, b, k: update_step(spec, policy, None, p, o, hp, policy.params, b, k))(
-        params, opt, batch, jax.random.PRNGKey(2)
-    )
+    new, new_opt, m = jax.jit(
+        lambda p, o, b, k: update_step(spec, policy, None, p, o, hp, hp.lambda_inj, policy.params, b, k)
+    )(params, opt, batch, jax.random.PRNGKey(2))
     assert set(m) == set(METRIC_NAMES)
     for v in m.values():
         assert v.shape == () and bool(jnp.isfinite(v))
@@ -175,9 +174,9 @@ def test_per_token_features_give_one_row_per_action_token(policy):
 def test_zero_injection_is_the_frozen_policy(policy, overrides):
     spec, params, obs, lat = _mapper_case(policy, **overrides)
     frozen = policy.sample(policy.params, obs, lat.z)
-    zero = generate_actions(spec, policy, policy.params, params.mapper, _hp(lambda_inj=0.0), obs, lat, None)
+    zero = generate_actions(spec, policy, policy.params, params.mapper, 0.0, obs, lat, None)
     np.testing.assert_array_equal(np.asarray(zero), np.asarray(frozen))
-    steered = generate_actions(spec, policy, policy.params, params.mapper, _hp(lambda_inj=0.5), obs, lat, None)
+    steered = generate_actions(spec, policy, policy.params, params.mapper, 0.5, obs, lat, None)
     assert not np.allclose(np.asarray(steered), np.asarray(frozen))
 
 
@@ -201,7 +200,8 @@ def test_actor_gradients_reach_theta_and_omega_only(policy):
     params, _ = init_agent(spec, jax.random.PRNGKey(0), hp)
     obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
     grads = jax.grad(
-        lambda am, q, la: actor_loss(spec, am, q, la, hp, obs, jax.random.PRNGKey(3))[0], argnums=(0, 1, 2)
+        lambda am, q, la: actor_loss(spec, am, q, la, hp, hp.lambda_inj, obs, jax.random.PRNGKey(3))[0],
+        argnums=(0, 1, 2),
     )((params.actor, params.mapper), params.q_lat, params.log_alpha)
     (g_actor, g_mapper), g_qlat, g_alpha = grads
     assert _nonzero(g_actor) and _nonzero(g_mapper)  # theta and omega (Eq. 10)
@@ -217,7 +217,7 @@ def test_generator_params_never_get_gradients_but_delta_does(policy):
     lat = actor_latents(spec, params.actor, hp, obs, jax.random.PRNGKey(2))
 
     def out(gen_params, mapper_params):
-        return jnp.sum(generate_actions(spec, policy, gen_params, mapper_params, hp, obs, lat, None) ** 2)
+        return jnp.sum(generate_actions(spec, policy, gen_params, mapper_params, hp.lambda_inj, obs, lat, None) ** 2)
 
     g_phi, g_omega = jax.grad(out, argnums=(0, 1))(policy.params, mapper)
     assert _all_zero(g_phi)  # phi is frozen
@@ -231,7 +231,17 @@ def test_critic_warmup_keeps_actor_mapper_and_alpha(policy):
     batch = _batch(spec, jax.random.PRNGKey(1))
     step = jax.jit(
         lambda p, o, active: update_step(
-            spec, policy, None, p, o, hp, policy.params, batch, jax.random.PRNGKey(2), actor_active=active
+            spec,
+            policy,
+            None,
+            p,
+            o,
+            hp,
+            hp.lambda_inj,
+            policy.params,
+            batch,
+            jax.random.PRNGKey(2),
+            actor_active=active,
         )
     )
     held, held_opt, _ = step(params, opt, jnp.asarray(False))
@@ -256,7 +266,7 @@ def test_distillation_is_stop_gradient_and_trains_nu_only(policy):
     key = jax.random.PRNGKey(4)
 
     def loss(q_lat, agent_params, gen_params):
-        return distillation_loss(spec, policy, gen_params, q_lat, agent_params, hp, obs, key, None)[0]
+        return distillation_loss(spec, policy, gen_params, q_lat, agent_params, hp, hp.lambda_inj, obs, key, None)[0]
 
     g_nu, g_agent, g_phi = jax.grad(loss, argnums=(0, 1, 2))(params.q_lat, params, policy.params)
     assert _nonzero(g_nu)
@@ -270,8 +280,8 @@ def test_distillation_noise_from_the_actor_by_fraction(policy):
     params, _ = init_agent(spec, jax.random.PRNGKey(0), _hp())
     obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
     key = jax.random.PRNGKey(4)
-    prior, _ = distillation_latents(spec, params, _hp(distill_actor_fraction=0.0), obs, key)
-    mixed, _ = distillation_latents(spec, params, _hp(distill_actor_fraction=0.5), obs, key)
+    prior, _ = distillation_latents(spec, params, _hp(distill_actor_fraction=0.0), _hp().lambda_inj, obs, key)
+    mixed, _ = distillation_latents(spec, params, _hp(distill_actor_fraction=0.5), _hp().lambda_inj, obs, key)
     actor = actor_latents(spec, params.actor, _hp(), obs, jax.random.split(key)[1])
     half = B // 2
     # the first round(p B) rows are the actor's own z ~ pi^z(o), the rest stay N(0, I) draws
@@ -306,7 +316,9 @@ def test_prior_kl_regulariser(policy):
     np.testing.assert_allclose(
         np.asarray(lat.regulariser(spec)), np.asarray(lat.logp_z) - log_prior, rtol=1e-5, atol=1e-4
     )
-    _, (reg, logp) = actor_loss(spec, (params.actor, params.mapper), params.q_lat, jnp.log(0.1), hp, obs, key)
+    _, (reg, logp) = actor_loss(
+        spec, (params.actor, params.mapper), params.q_lat, jnp.log(0.1), hp, hp.lambda_inj, obs, key
+    )
     np.testing.assert_allclose(np.asarray(reg), np.asarray(lat.regulariser(spec)), rtol=1e-6)
     # the fresh actor is close to the prior: the KL estimate is small (28 dims), unlike log pi(z)
     assert abs(float(jnp.mean(reg))) < 3.0 and float(-jnp.mean(lat.logp_z)) > 30.0
@@ -327,7 +339,7 @@ def test_td_target_is_constant_and_respects_termination(policy):
     params, _ = init_agent(spec, jax.random.PRNGKey(0), hp)
     batch = _batch(spec, jax.random.PRNGKey(1))
     key = jax.random.PRNGKey(5)
-    target = lambda b, p=params: td_target(spec, policy, policy.params, p, hp, b, key, None)  # noqa: E731
+    target = lambda b, p=params: td_target(spec, policy, policy.params, p, hp, hp.lambda_inj, b, key, None)  # noqa: E731
     # gradients of the TD loss reach only the online critic psi
     g = jax.grad(lambda p: critic_loss(spec, p.q_act, batch, target(batch, p)))(params)
     assert _nonzero(g.q_act)
@@ -381,8 +393,8 @@ def test_entropy_is_on_the_noise_branch_only(policy):
     assert float(jnp.max(jnp.abs(lat.logp_u))) > 0  # the u branch has a density, but ...
     am = (params.actor, params.mapper)
     la1, la2 = jnp.log(2.0), jnp.log(0.5)
-    l1, (reg, logp) = actor_loss(spec, am, params.q_lat, la1, _hp(), obs, key)
-    l2, _ = actor_loss(spec, am, params.q_lat, la2, _hp(), obs, key)
+    l1, (reg, logp) = actor_loss(spec, am, params.q_lat, la1, _hp(), _hp().lambda_inj, obs, key)
+    l2, _ = actor_loss(spec, am, params.q_lat, la2, _hp(), _hp().lambda_inj, obs, key)
     # ... d loss / d alpha is E[log pi^z] alone (Eq. 10)
     np.testing.assert_allclose(float((l1 - l2) / 1.5), float(jnp.mean(lat.entropy_logp(spec))), rtol=1e-4)
     np.testing.assert_array_equal(np.asarray(logp), np.asarray(lat.entropy_logp(spec)))
@@ -402,10 +414,10 @@ def test_lambda_zero_dlsrl_actions_equal_dsrl(policy):
     obs = jax.random.normal(jax.random.PRNGKey(1), (B, OBS))
     lat = actor_latents(dl, params.actor, _hp(), obs, jax.random.PRNGKey(2))
     dsrl_lat = Latents(z=lat.z, u=None, logp_z=lat.logp_z, logp_u=lat.logp_u, logp_z_unit=lat.logp_z_unit)
-    a_dl0 = generate_actions(dl, policy, policy.params, mapper, _hp(lambda_inj=0.0), obs, lat, None)
-    a_ds = generate_actions(ds, policy, policy.params, None, _hp(), obs, dsrl_lat, None)
+    a_dl0 = generate_actions(dl, policy, policy.params, mapper, 0.0, obs, lat, None)
+    a_ds = generate_actions(ds, policy, policy.params, None, _hp().lambda_inj, obs, dsrl_lat, None)
     np.testing.assert_array_equal(np.asarray(a_dl0), np.asarray(a_ds))
-    a_dl = generate_actions(dl, policy, policy.params, mapper, _hp(lambda_inj=0.5), obs, lat, None)
+    a_dl = generate_actions(dl, policy, policy.params, mapper, 0.5, obs, lat, None)
     assert float(jnp.max(jnp.abs(a_dl - a_ds))) > 1e-4  # the injection does act when lambda > 0
 
 

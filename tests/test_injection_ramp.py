@@ -12,8 +12,8 @@ from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import driver
 from dlsrl_jax import loop as loop_lib
-from dlsrl_jax.algos import dlsrl_family
-from dlsrl_jax.algos.dlsrl.injection import injection_scale, with_injection_scale
+from dlsrl_jax.algos.dlsrl import family as dlsrl_family
+from dlsrl_jax.algos.dlsrl.injection import ramped_scale
 from dlsrl_jax.algos.hparams import hparams_from_dict
 
 
@@ -24,14 +24,15 @@ def _hp(**kw):
 def test_injection_ramp_rises_from_zero_after_the_actor_delay():
     """inj_ramp_updates R: lambda_t = lambda_inj * clip((n - delay) / R, 0, 1); R = 0 is Eq. 8's constant."""
     hp = _hp(lambda_inj=0.04, inj_ramp_updates=100.0)
-    scale = lambda n: float(injection_scale(hp, jnp.int32(n), 1000))  # noqa: E731
+    scale = lambda n: float(ramped_scale(hp, jnp.int32(n), 1000))  # noqa: E731
     assert scale(0) == 0.0 and scale(1000) == 0.0  # nothing is injected before the actor moves
     assert scale(1050) == pytest.approx(0.02) and scale(1100) == pytest.approx(0.04)
     assert scale(10**6) == pytest.approx(0.04)
     flat = _hp(lambda_inj=0.04)
-    assert float(injection_scale(flat, jnp.int32(0), 1000)) == pytest.approx(0.04)
-    ramped = with_injection_scale(hp, jnp.int32(1050), 1000)
-    assert float(ramped.lambda_inj) == pytest.approx(0.02) and float(ramped.actor_lr) == float(hp.actor_lr)
+    assert float(ramped_scale(flat, jnp.int32(0), 1000)) == pytest.approx(0.04)
+    # the ramped scale is its own value: lambda_inj keeps the configured one
+    assert float(ramped_scale(hp, jnp.int32(1050), 1000)) == pytest.approx(0.02)
+    assert float(hp.lambda_inj) == pytest.approx(0.04)
 
 
 def test_injection_ramp_is_validated_and_old_runs_keep_their_identity():

@@ -14,22 +14,22 @@ from test_loop_toyenv import tiny_policy
 from configs import presets as presets_lib
 from configs import train as config_lib
 from configs.train import TrainConfig
-from dlsrl_jax import adapter as adapter_lib
 from dlsrl_jax import driver, obs_range
 from dlsrl_jax import replay as replay_lib
-from dlsrl_jax.algos import dlsrl_family
+from dlsrl_jax.algos.dlsrl import family as dlsrl_family
+from dlsrl_jax.algos.dlsrl import injection as adapter_lib
+from dlsrl_jax.algos.dlsrl import spec as spec_lib
 from dlsrl_jax.algos.dlsrl.injection import generate_actions, injection_delta, latent_adapter_input
 from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents, prior_latents
 from dlsrl_jax.algos.dlsrl.losses import distillation_latents, distillation_loss_from, td_target_from
 from dlsrl_jax.algos.dlsrl.networks import init_agent, latent_adapter_dim, q_act_values, q_lat_values
 from dlsrl_jax.algos.dlsrl.spec import spec_from_config
-from dlsrl_jax.algos.dlsrl.update import distill_step
+from dlsrl_jax.algos.dlsrl.update import distill_step, distillation_steps
 from dlsrl_jax.algos.hparams import hparams_from_dict
-from dlsrl_jax.algos.off_policy import distillation_steps
 
 B = 6
 OBS = 6
-SPEC = adapter_lib.AdapterSpec(warmup=100, ramp=400)
+SPEC = spec_lib.AdapterSpec(warmup=100, ramp=400)
 
 
 @pytest.fixture(scope="module")
@@ -49,15 +49,15 @@ def _hp(**kw):
 def test_schedule_is_off_during_warmup_then_ramps_linearly():
     values = adapter_lib.schedule(SPEC, jnp.asarray([0, 99, 100, 300, 500, 10_000]))
     np.testing.assert_allclose(np.asarray(values), [0.0, 0.0, 0.0, 0.5, 1.0, 1.0])
-    no_ramp = adapter_lib.AdapterSpec(warmup=10, ramp=0)
+    no_ramp = spec_lib.AdapterSpec(warmup=10, ramp=0)
     np.testing.assert_array_equal(np.asarray(adapter_lib.schedule(no_ramp, jnp.asarray([9, 10]))), [0.0, 1.0])
 
 
 def test_schedule_counts_online_transitions_from_the_first_update_or_every_one_from_the_start():
     iterations = jnp.asarray([0, 2, 3, 4, 10])  # 3 initial-rollout iterations of 4 envs
-    first_update = adapter_lib.AdapterSpec(schedule_origin="first_update")
-    start = adapter_lib.AdapterSpec(schedule_origin="start")
-    assert adapter_lib.AdapterSpec().schedule_origin == "first_update"
+    first_update = spec_lib.AdapterSpec(schedule_origin="first_update")
+    start = spec_lib.AdapterSpec(schedule_origin="start")
+    assert spec_lib.AdapterSpec().schedule_origin == "first_update"
     got = adapter_lib.schedule_transitions(first_update, iterations, 4, 3)
     np.testing.assert_array_equal(np.asarray(got), [0, 0, 0, 4, 28])
     np.testing.assert_array_equal(
@@ -66,7 +66,7 @@ def test_schedule_counts_online_transitions_from_the_first_update_or_every_one_f
     with pytest.raises(
         ValueError, match="schedule_origin='bogus' is not allowed; allowed: \\['first_update', 'start'\\]"
     ):
-        adapter_lib.AdapterSpec(schedule_origin="bogus")
+        spec_lib.AdapterSpec(schedule_origin="bogus")
 
 
 def _schedule(env, preset="cpu", **overrides):
@@ -100,7 +100,7 @@ def test_start_scales_by_the_runs_initial_rollouts_as_before():
 
 
 def test_gate_formula_and_the_published_values():
-    gate = adapter_lib.gate(adapter_lib.AdapterSpec(), jnp.asarray([[-1.0], [0.0], [1.0]]))
+    gate = adapter_lib.gate(spec_lib.AdapterSpec(), jnp.asarray([[-1.0], [0.0], [1.0]]))
     np.testing.assert_allclose(np.asarray(gate)[:, 0], 0.2 / (1 + np.exp(-np.asarray([-7.5, -2.5, 2.5]))), rtol=1e-6)
     assert 0.0150 < float(gate[1, 0]) < 0.0153  # a gate code of 0: 0.015
     assert float(gate[0, 0]) < 1.2e-4  # the initial rollouts' -1: about 1e-4
@@ -153,27 +153,27 @@ def test_warmup_and_initial_rollouts_act_as_the_frozen_policy_bit_for_bit(policy
     frozen = policy.sample(policy.params, obs, lat.z)
     # in the schedule's warm-up (s(t) = 0) the published delta is exactly 0, whatever the codes
     for transitions in (0, 599):
-        hp_t = hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, transitions))
-        acted = generate_actions(spec, policy, policy.params, params.mapper, hp_t, obs, lat, None)
+        scale_t = hp.lambda_inj * adapter_lib.schedule(spec.adapter, transitions)
+        acted = generate_actions(spec, policy, policy.params, params.mapper, scale_t, obs, lat, None)
         np.testing.assert_array_equal(np.asarray(acted), np.asarray(frozen))
     # after it, the same latents move the actions
-    hp_on = hp.replace(lambda_inj=hp.lambda_inj * adapter_lib.schedule(spec.adapter, 700))
+    scale_on = hp.lambda_inj * adapter_lib.schedule(spec.adapter, 700)
     big_gate = lat.replace(g=jnp.ones_like(lat.g))
-    moved = generate_actions(spec, policy, policy.params, params.mapper, hp_on, obs, big_gate, None)
+    moved = generate_actions(spec, policy, policy.params, params.mapper, scale_on, obs, big_gate, None)
     assert float(jnp.max(jnp.abs(moved - frozen))) > 0
     # a gate code of -1 (what DLSRL's initial rollouts send) leaves a gate of 1e-4: within 1e-4
     off = lat.replace(g=-jnp.ones_like(lat.g))
-    near = generate_actions(spec, policy, policy.params, params.mapper, hp_on, obs, off, None)
+    near = generate_actions(spec, policy, policy.params, params.mapper, scale_on, obs, off, None)
     assert float(jnp.max(jnp.abs(near - frozen))) < 1e-4
     # the initial random rollouts (warm) inject nothing and decode the clipped prior noise
     key = jax.random.PRNGKey(4)
-    warm = _actions(spec, policy, params, hp_on, obs, key, 700, warm=True)
+    warm = _actions(spec, policy, params, hp, obs, key, 700, warm=True)
     prior = jnp.clip(prior_latents(spec, B, jax.random.split(key)[1]).z, -1.5, 1.5)
     np.testing.assert_array_equal(np.asarray(warm), np.asarray(policy.sample(policy.params, obs, prior)))
 
 
 def test_each_penalty_pulls_its_quantity_towards_zero():
-    spec = adapter_lib.AdapterSpec()
+    spec = spec_lib.AdapterSpec()
     f = jnp.asarray([[1.0, -2.0]])
     u = jnp.asarray([[0.5, -0.3]])
     g = jnp.asarray([[0.4]])
@@ -182,9 +182,9 @@ def test_each_penalty_pulls_its_quantity_towards_zero():
     assert np.all(np.sign(np.asarray(gu)) == np.sign(np.asarray(u)))
     assert float(gg[0, 0]) > 0  # both the gate's L1 and the code's L2 fall as g falls
     # each coefficient alone: zero coefficient, zero gradient of its quantity
-    no_u = adapter_lib.AdapterSpec(control_l2=0.0)
+    no_u = spec_lib.AdapterSpec(control_l2=0.0)
     assert float(jnp.max(jnp.abs(jax.grad(lambda u: adapter_lib.penalties(no_u, f, u, g))(u)))) == 0.0
-    gate_only = adapter_lib.AdapterSpec(gate_code_l2=0.0)
+    gate_only = spec_lib.AdapterSpec(gate_code_l2=0.0)
     assert float(jax.grad(lambda g: adapter_lib.penalties(gate_only, f, u, g))(g)[0, 0]) > 0
 
 
@@ -259,7 +259,7 @@ def test_distillation_pairs_heads_or_regresses_every_head_on_the_min(policy):
         spec = _spec(policy, algo="dsrl", distill_pairing=pairing)
         hp = _hp()
         params, _ = init_agent(spec, jax.random.PRNGKey(2), hp)
-        lat, adapter_in = distillation_latents(spec, params, hp, obs, jax.random.PRNGKey(3))
+        lat, adapter_in = distillation_latents(spec, params, hp, hp.lambda_inj, obs, jax.random.PRNGKey(3))
         loss, _ = distillation_loss_from(spec, params.q_lat, params.q_act, obs, lat, adapter_in, a_hat)
         q_act = q_act_values(spec, params.q_act, obs, a_hat)
         q_lat = q_lat_values(spec, params.q_lat, obs, lat.z, adapter_in)
@@ -332,10 +332,12 @@ def test_batched_distillation_steps_equal_the_steps_one_by_one(policy):
             key, k_batch, k_distill = jax.random.split(key, 3)
             batch_obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
             one_by_one, o1, loss = distill_step(
-                spec, policy, None, one_by_one, o1, hp, policy.params, batch_obs, k_distill
+                spec, policy, None, one_by_one, o1, hp, hp.lambda_inj, policy.params, batch_obs, k_distill
             )
             losses.append(float(loss))
-        stepwise = distillation_steps(spec, policy, None, buffer, params, opt, hp, policy.params, jax.random.PRNGKey(5))
+        stepwise = distillation_steps(
+            spec, policy, None, buffer, params, opt, hp, hp.lambda_inj, policy.params, jax.random.PRNGKey(5)
+        )
         for a, b in zip(
             jax.tree.leaves((one_by_one.q_lat, o1.q_lat)), jax.tree.leaves((stepwise[0].q_lat, stepwise[1].q_lat))
         ):
@@ -343,7 +345,7 @@ def test_batched_distillation_steps_equal_the_steps_one_by_one(policy):
         batched_spec = _spec(policy, algo=algo, distill_pairing=pairing, distill_steps=3, distill_decode="batched")
         assert batched_spec.distill_batched
         batched, o2, d_losses = distillation_steps(
-            batched_spec, policy, None, buffer, params, opt, hp, policy.params, jax.random.PRNGKey(5)
+            batched_spec, policy, None, buffer, params, opt, hp, hp.lambda_inj, policy.params, jax.random.PRNGKey(5)
         )
         np.testing.assert_allclose(np.asarray(d_losses), losses, rtol=1e-5)
         for a, b in zip(jax.tree.leaves((one_by_one.q_lat, o1.q_lat)), jax.tree.leaves((batched.q_lat, o2.q_lat))):

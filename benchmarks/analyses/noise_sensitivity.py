@@ -2,7 +2,7 @@
 
 --noise replaces N(0, I) by the noise a DSRL-style actor with noise bound m draws:
 `tanh:M` is z = M tanh(eps / M), eps ~ N(0, I), the untrained actor head (the
-ScaledTanhNormal of dlsrl_jax/algos/dlsrl/distributions.py with a zero output); `uniform:M` is z ~ U[-M, M], the most entropy the
+ScaledTanhNormal of dlsrl_jax/algos/dlsrl/latents.py with a zero output); `uniform:M` is z ~ U[-M, M], the most entropy the
 bound allows, where an entropy bonus drives an actor it outweighs.
 
 A frozen policy that only succeeds near s = 1 leaves a noise-steering agent
@@ -82,7 +82,7 @@ def noise_sampler(kind: str, bound: float | None):
     import jax
     import jax.numpy as jnp
 
-    from dlsrl_jax.algos.dlsrl.distributions import ScaledTanhNormal
+    from dlsrl_jax.algos.dlsrl.latents import ScaledTanhNormal
 
     if kind == "tanh":
 

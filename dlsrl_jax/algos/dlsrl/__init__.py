@@ -16,16 +16,25 @@ The family of algorithms is one code path selected by `AgentSpec.algo`:
              (no Q_act, no distillation, no decode in the update).
   base       nothing learned (evaluation of the frozen policy only).
 
+Algorithm 1, as the modules hold it:
+  lines 4-5   (z, u) ~ pi_theta(. | o); z ~ N(0, I) in the initial rollouts   latents.py
+  line 6      f = A_omega(u), delta at the injection scale now, a = G(o, z, delta)
+                                                                             injection.py
+  line 7      the chunk transitions into the replay buffer                   family.py
+  lines 8-14  K = UTD updates: TD of Q_act, distillation of Q_lat (Eq. 9),
+              actor + mapper (Eq. 10), alpha, Polyak targets               update.py, losses.py
 Modules, by idea:
-  spec.py           AgentSpec (static: algorithm, shapes, widths) from a run's config
-  distributions.py  ScaledTanhNormal, the latents' distribution (sample, mode, log-densities)
-  networks.py       actor, mapper, critic ensembles; AgentParams, AgentOptStates, init_agent
-  latents.py        Latents, actor_latents (Eq. 4), prior_latents, the gate code
-  injection.py      f = A(u) (Eq. 5), delta and its scale (Eq. 8), a = G(o, z, delta) (Eq. 6)
-  losses.py         TD target and critic loss, distillation (Eq. 9), actor (Eq. 10), alpha
-  update.py         critic_steps, distill_step, update_step (Algorithm 1, lines 8-14)
-The family on the loop's interface is algos/dlsrl_family.py; the float hyperparameters
-(Hparams) are algos/hparams.py, the MLP and Adam algos/common.py.
+  spec.py      AgentSpec and AdapterSpec (static: algorithm, shapes, widths, the published
+               adapter's settings) from a run's config
+  networks.py  actor, mapper, critic ensembles; AgentParams, AgentOptStates, init_agent
+  latents.py   ScaledTanhNormal, Latents, actor_latents (Eq. 4), prior_latents, the gate code
+  injection.py f = A(u) (Eq. 5), delta for both adapters (Eq. 8; the published gate, schedule,
+               penalties), the injection scale now, a = G(o, z, delta) (Eq. 6)
+  losses.py    TD target and critic loss, distillation (Eq. 9), actor (Eq. 10), alpha
+  update.py    update_step (Algorithm 1, lines 8-14) and replay_updates, K of them from the
+               replay buffer (JSRL's SAC agent runs them too)
+  family.py    make: the family as an interface.Algorithm (collection, evaluation, diagnostics)
+The float hyperparameters (Hparams) are algos/hparams.py, the MLP and Adam algos/common.py.
 
 Choices where the paper is silent (documented in docs/training.md):
   * Both latents are tanh-squashed Gaussians: z in [-m, m]^(H x d_a) with m
@@ -40,7 +49,7 @@ Choices where the paper is silent (documented in docs/training.md):
     per token, f in R^(N_a x d_h) as the paper writes it. With the plain
     adapter, `mapper_bound` "none" (the paper) leaves f = A_omega(u)
     unbounded and "tanh" bounds it to [-1, 1]; the published adapter
-    bounds it as tanh(feature_scale f) (dlsrl_jax/adapter.py).
+    bounds it as tanh(feature_scale f) (injection.py).
   * Q_lat is an ensemble of heads like Q_act. With distill_pairing
     "paired" (DSRL's code, the default) head i regresses on Q_act's head i;
     with "min" every head regresses on the min over Q_act's heads. The
@@ -50,3 +59,7 @@ Choices where the paper is silent (documented in docs/training.md):
     params, biases, LayerNorm, Tanh and outputs; dlsrl_jax/precision.py);
     "float32" (default) is the computation of before, bit for bit.
 """
+
+from dlsrl_jax.algos.dlsrl.family import make
+
+__all__ = ["make"]

@@ -2,7 +2,9 @@
 
 `batch` is a replay minibatch dict: obs (B, o), actions (B, H, d_a), reward (B,),
 next_obs (B, o), discount_steps (B,) executed steps k, terminal (B,) 1 if the episode
-terminated (success) inside the chunk, z (B, H, d_a) for dsrl_sac.
+ended inside the chunk with no bootstrap (dlsrl_jax/loop.py: at the time limit with
+episode_end "time_limit", the default; at the first success with "success"), z (B, H, d_a)
+for dsrl_sac. `scale_now` is the injection scale of the update (injection.scheduled_scale).
 """
 
 from __future__ import annotations
@@ -11,8 +13,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
-from dlsrl_jax import adapter as adapter_lib
-from dlsrl_jax.algos.dlsrl.injection import adapter_features, generate_actions, latent_adapter_input
+from dlsrl_jax.algos.dlsrl.injection import actor_adapter_terms, generate_actions, latent_critic_input
 from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents, fixed_latents
 from dlsrl_jax.algos.dlsrl.networks import AgentParams, q_act_values, q_lat_values
 from dlsrl_jax.algos.dlsrl.spec import AgentSpec
@@ -28,9 +29,12 @@ def td_target_from(
     is the soft value of SAC and DSRL; with td_regulariser "none" it is left out
     and the regulariser acts through the actor's loss alone (Eq. 10).
 
-    a' = G(o', z', lambda A(u')) with (z', u') = lat_next from the *current* actor
-    (decoded by the caller, batched with the distillation decode). Truncation
-    (time limit) is not terminal: it bootstraps. k = executed steps of the chunk.
+    a' = G(o', z', delta(u')) with (z', u') = lat_next from the *current* actor
+    (decoded by the caller, batched with the distillation decode). `terminal` is what the
+    loop stored (dlsrl_jax/loop.py: done and not truncated): with episode_end "time_limit"
+    (the default) the time limit itself, with "success" the first success while the time
+    limit bootstraps. The discount is gamma once per chunk (discount_mode "chunk", the
+    default) or gamma^k, k the chunk's executed steps ("step").
     """
     next_obs = batch["next_obs"]
     chex.assert_shape([batch["reward"], batch["terminal"], batch["discount_steps"]], (next_obs.shape[0],))
@@ -48,14 +52,21 @@ def td_target_from(
 
 
 def td_target(
-    spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, batch, key, inject_mask
+    spec: AgentSpec, policy, gen_params, params: AgentParams, hp: Hparams, scale_now, batch, key, inject_mask
 ) -> jax.Array:
     """td_target_from with its own draw of (z', u') ~ pi(o') from `key` and its own decode of a'."""
     lat = actor_latents(spec, params.actor, hp, batch["next_obs"], key)
     next_actions = None
     if spec.has_action_critic:
         next_actions = generate_actions(
-            spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, batch["next_obs"], lat, inject_mask
+            spec,
+            policy,
+            gen_params,
+            jax.lax.stop_gradient(params.mapper),
+            scale_now,
+            batch["next_obs"],
+            lat,
+            inject_mask,
         )
     return td_target_from(spec, params, hp, batch, lat, next_actions)
 
@@ -70,12 +81,13 @@ def critic_loss(spec: AgentSpec, critic_params, batch, target: jax.Array) -> jax
 
 
 def distillation_latents(
-    spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array, key
+    spec: AgentSpec, params: AgentParams, hp: Hparams, scale_now, obs: jax.Array, key
 ) -> tuple[Latents, jax.Array | None]:
     """Eq. 9's inputs: z^ ~ N(0, I), u^ (and the gate code g^) ~ pi(o), Q_lat's adapter input, all sg.
 
     Returns (latents, adapter input): f^ = A(u^) for the plain adapter (Q_lat(o, z, f)), the
-    published adapter's scaled codes otherwise (latent_adapter_input).
+    published adapter's scaled delta or codes otherwise (injection.latent_critic_input); None
+    without u.
 
     With `hp.distill_actor_fraction` = p > 0 the first round(p B) rows take z^ from
     the actor, z^ ~ pi^z(o), instead of the prior (the paper: p = 0). Q_lat is
@@ -87,7 +99,7 @@ def distillation_latents(
     b = obs.shape[0]
     k_z, k_u = jax.random.split(key)
     z_hat = jax.random.normal(k_z, (b,) + spec.z_shape)
-    u_hat = g_hat = f_hat = None
+    u_hat = g_hat = None
     if spec.learns_z or spec.learns_u:
         lat = jax.lax.stop_gradient(actor_latents(spec, params.actor, hp, obs, k_u))
         if spec.learns_z:
@@ -95,11 +107,10 @@ def distillation_latents(
             z_hat = jnp.where(from_actor[:, None, None], lat.z, z_hat)
         if spec.learns_u:
             u_hat, g_hat = lat.u, lat.g
-            f_hat = jax.lax.stop_gradient(adapter_features(spec, params.mapper, u_hat))
     lat_hat = fixed_latents(z_hat, u_hat, g_hat)
-    if spec.learns_u:
-        f_hat = jax.lax.stop_gradient(latent_adapter_input(spec, lat_hat, f_hat, hp.lambda_inj))
-    return lat_hat, f_hat
+    if not spec.learns_u:
+        return lat_hat, None
+    return lat_hat, jax.lax.stop_gradient(latent_critic_input(spec, params.mapper, lat_hat, scale_now))
 
 
 def distillation_target(spec: AgentSpec, q_act_params, obs: jax.Array, a_hat: jax.Array) -> jax.Array:
@@ -139,47 +150,28 @@ def distillation_loss(
     q_lat_params,
     params: AgentParams,
     hp: Hparams,
+    scale_now,
     obs: jax.Array,
     key,
     inject_mask,
 ):
     """Eq. 9 end to end, with its own draw of (z^, u^) from `key` and decode of a^: gradients reach nu only."""
-    lat, f_hat = distillation_latents(spec, params, hp, obs, key)
-    a_hat = generate_actions(spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), hp, obs, lat, inject_mask)
+    lat, f_hat = distillation_latents(spec, params, hp, scale_now, obs, key)
+    a_hat = generate_actions(
+        spec, policy, gen_params, jax.lax.stop_gradient(params.mapper), scale_now, obs, lat, inject_mask
+    )
     return distillation_loss_from(spec, q_lat_params, params.q_act, obs, lat, f_hat, a_hat)
 
 
-def _actor_adapter_input(spec: AgentSpec, mapper_params, lat: Latents, hp: Hparams):
-    """(latents, Q_lat's adapter input, adapter penalty or None) of the actor's own draw.
-
-    With the published adapter the codes' gradient is scaled (DLSRL's gradient_scale), Q_lat
-    reads the scaled codes and the adapter's penalties join the loss; plain: f = A(u).
-    """
-    if spec.published:
-        lat = lat.replace(
-            u=adapter_lib.scale_gradient(lat.u, spec.adapter.gradient_scale),
-            g=adapter_lib.scale_gradient(lat.g, spec.adapter.gradient_scale),
-        )
-        f = adapter_features(spec, mapper_params, lat.u)
-        return (
-            lat,
-            latent_adapter_input(spec, lat, f, hp.lambda_inj),
-            adapter_lib.penalties(spec.adapter, f, lat.u, lat.g),
-        )
-    if spec.learns_u:
-        return lat, adapter_features(spec, mapper_params, lat.u), None
-    return lat, None, None
-
-
-def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: Hparams, obs: jax.Array, key):
+def actor_loss(spec: AgentSpec, actor_and_mapper, q_lat_params, log_alpha, hp: Hparams, scale_now, obs: jax.Array, key):
     """Eq. 10: alpha log pi^z(z | o) - Q_lat(o, z, f), f = A(u); grads to theta and omega.
 
     Q_lat's params and alpha are constants here. Returns (loss, (regulariser term,
     entropy-branch log pi)); the regulariser is log pi (paper) or the prior KL estimate.
     """
     actor_params, mapper_params = actor_and_mapper
-    lat, adapter_in, penalty = _actor_adapter_input(
-        spec, mapper_params, actor_latents(spec, actor_params, hp, obs, key), hp
+    lat, adapter_in, penalty = actor_adapter_terms(
+        spec, mapper_params, actor_latents(spec, actor_params, hp, obs, key), scale_now
     )
     q = jnp.min(q_lat_values(spec, jax.lax.stop_gradient(q_lat_params), obs, lat.z, adapter_in), axis=0)
     reg = lat.regulariser(spec)

@@ -14,9 +14,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from dlsrl_jax import adapter as adapter_lib
 from dlsrl_jax.algos.common import MLP, adam_init
-from dlsrl_jax.algos.dlsrl.spec import AgentSpec, agent_obs
+from dlsrl_jax.algos.dlsrl.spec import GATE_DIM, AgentSpec, agent_obs
 from dlsrl_jax.algos.hparams import Hparams
 
 
@@ -60,9 +59,10 @@ def critic_net(spec: AgentSpec) -> MLP:
 
 
 def latent_adapter_dim(spec: AgentSpec) -> int:
-    """Width of the adapter's part of Q_lat's input: f (plain), or the published adapter's."""
-    if spec.published:
-        return adapter_lib.critic_input_dim(spec.adapter, spec.u_dim, spec.f_size)
+    """Width of the adapter's part of Q_lat's input (injection.latent_adapter_input): f or the published
+    adapter's delta (f_size), or its codes [u, g]."""
+    if spec.published and spec.adapter.critic_input == "codes":
+        return spec.u_dim + GATE_DIM
     return spec.f_size
 
 

@@ -1,4 +1,9 @@
-"""The static description of one DLSRL-family agent (AgentSpec) and how a run's config sets it."""
+"""What a DLSRL-family agent is: AgentSpec (algorithm, shapes, widths) and AdapterSpec, from a run's config.
+
+Both are static (hashable, compiled in); every function of the family takes the AgentSpec
+first. The published adapter's settings (AdapterSpec, `AgentSpec.adapter`) keep the names of
+its formulas (injection.py); TrainConfig declares each of them once (configs/train.py).
+"""
 
 from __future__ import annotations
 
@@ -7,10 +12,43 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from configs.train import INJECTING_ALGOS, TrainConfig
-from dlsrl_jax import adapter as adapter_lib
+from configs.train import CRITIC_INPUTS, INJECTING_ALGOS, SCHEDULE_ORIGINS, TrainConfig
 from dlsrl_jax import obs_range as obs_range_lib
 from dlsrl_jax import precision
+
+GATE_DIM = 1  # the published adapter's gate code g
+_DEFAULT = TrainConfig()  # the published adapter's defaults are declared once, as TrainConfig's settings
+
+
+@dataclasses.dataclass(frozen=True)
+class AdapterSpec:
+    """Static settings of the published adapter (injection.py), named as its formulas name them.
+
+    Each is a TrainConfig setting (configs/train.py declares it once, with its default):
+    adapter_spec_from_config copies a run's values.
+    """
+
+    gate_max: float = _DEFAULT.gate_max
+    gate_logit_scale: float = _DEFAULT.gate_logit_scale
+    gate_logit_bias: float = _DEFAULT.gate_logit_bias
+    feature_scale: float = _DEFAULT.feature_scale
+    feature_init_std: float = _DEFAULT.feature_init_std
+    control_log_std_init: float = _DEFAULT.control_log_std_init
+    critic_effect_scale: float = _DEFAULT.critic_effect_scale
+    l2: float = _DEFAULT.adapter_l2  # on tanh(feature_scale f)^2
+    gate_l1: float = _DEFAULT.adapter_gate_l1  # on gate(g)
+    control_l2: float = _DEFAULT.control_code_l2  # on u^2
+    gate_code_l2: float = _DEFAULT.gate_code_l2  # on g^2
+    gradient_scale: float = _DEFAULT.adapter_gradient_scale
+    warmup: int = _DEFAULT.adapter_warmup  # chunk transitions of all training envs (schedule_transitions)
+    ramp: int = _DEFAULT.adapter_ramp
+    critic_input: str = _DEFAULT.latent_critic_input  # what Q_lat reads of the adapter (CRITIC_INPUTS)
+    schedule_origin: str = _DEFAULT.adapter_schedule_origin  # where the schedule's count starts (SCHEDULE_ORIGINS)
+
+    def __post_init__(self):
+        for name, allowed in (("critic_input", CRITIC_INPUTS), ("schedule_origin", SCHEDULE_ORIGINS)):
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"AdapterSpec {name}={getattr(self, name)!r} is not allowed; allowed: {list(allowed)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +73,13 @@ class AgentSpec:
     td_regulariser: str = "soft"  # "soft": the TD target subtracts alpha x the regulariser; "none": not
     matmul_dtype: str = "float32"  # compute precision of the MLPs' matmuls (configs.train.MATMUL_DTYPES)
     # The published adapter's settings; None: the plain adapter delta = lambda_inj f (Eq. 8)
-    adapter: adapter_lib.AdapterSpec | None = None
+    adapter: AdapterSpec | None = None
+    # The injection schedule's clock (injection.scheduled_scale): the published schedule counts
+    # chunk transitions of `num_envs` envs after the initial rollouts, the plain ramp updates after
+    # the actor's delay
+    num_envs: int = 1
+    initial_rollout_iterations: int = 0
+    actor_delay_updates: int = 0
     # The actor's and critics' observation normaliser (min-max to [-1, 1]); None: raw observations
     obs_low: tuple[float, ...] | None = None
     obs_high: tuple[float, ...] | None = None
@@ -45,7 +89,7 @@ class AgentSpec:
     # DSRL's schedule: this many distillation steps, each on a fresh minibatch, after each
     # iteration's critic and actor updates; 0: one per update, on its TD minibatch
     distill_steps_after: int = 0
-    distill_batched: bool = False  # the distill_steps_after steps' decodes in one call (off_policy)
+    distill_batched: bool = False  # the distill_steps_after steps' decodes in one call (update.py)
 
     def __post_init__(self):
         precision.check_matmul_dtype(self.matmul_dtype)
@@ -88,7 +132,7 @@ class AgentSpec:
     @property
     def gate_size(self) -> int:
         """Width of the gate code the actor outputs (published adapter only)."""
-        return adapter_lib.GATE_DIM if self.published else 0
+        return GATE_DIM if self.published else 0
 
     @property
     def f_size(self) -> int:
@@ -118,6 +162,9 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
         td_regulariser=cfg.td_regulariser,
         matmul_dtype=cfg.matmul_dtype,
         adapter=adapter_spec_from_config(cfg),
+        num_envs=cfg.num_envs,
+        initial_rollout_iterations=cfg.initial_rollout_iterations,
+        actor_delay_updates=cfg.actor_delay_updates,
         **obs_bounds_from(cfg, policy),
         discount_per_chunk=cfg.discount_mode == "chunk",
         distill_paired=cfg.distill_pairing == "paired",
@@ -127,11 +174,11 @@ def spec_from_config(cfg: TrainConfig, policy) -> AgentSpec:
     )
 
 
-def adapter_spec_from_config(cfg: TrainConfig) -> adapter_lib.AdapterSpec | None:
+def adapter_spec_from_config(cfg: TrainConfig) -> AdapterSpec | None:
     """The published adapter's static settings, or None for the plain adapter."""
     if cfg.adapter != "published":
         return None
-    return adapter_lib.AdapterSpec(
+    return AdapterSpec(
         gate_max=cfg.gate_max,
         gate_logit_scale=cfg.gate_logit_scale,
         gate_logit_bias=cfg.gate_logit_bias,
@@ -159,7 +206,7 @@ def obs_bounds_from(cfg: TrainConfig, policy) -> dict:
     if found is None:
         raise ValueError(
             "--obs-normalization=minmax needs the base policy's agent_obs_range.json (the "
-            "demonstrations' per-feature range; make it with python -m dlsrl_jax.obs_range), "
+            "demonstrations' per-feature range; make it with python -m dlsrl_jax.pretrain.agent_obs_range), "
             "and this policy has none; or pass --obs-normalization=none"
         )
     if len(found["low"]) != policy.obs_dim or len(found["high"]) != policy.obs_dim:

@@ -1,9 +1,14 @@
-"""One update of a DLSRL-family agent on a replay minibatch (Algorithm 1, lines 8-14).
+"""The updates of a DLSRL-family agent (Algorithm 1, lines 8-14): one on a replay minibatch, K = UTD of them.
 
-In this order: TD step of the action critic (Q_act; Q_lat(o, z) for dsrl_sac),
-distillation step of Q_lat (Eq. 9), actor + mapper step (Eq. 10), temperature step,
-Polyak targets. Each step is one `common.gradient_update` of the params it trains;
-the others are constants of that step.
+`update_step`, in this order: TD step of the action critic (Q_act; Q_lat(o, z) for dsrl_sac),
+distillation step of Q_lat (Eq. 9), actor + mapper step (Eq. 10), temperature step, Polyak
+targets. Each step is one `common.gradient_update` of the params it trains; the others are
+constants of that step. `replay_updates` is an `Algorithm.update`: K = UTD such updates under
+`lax.scan`, each on a uniform minibatch of chunk transitions, at the injection scale of the
+state it starts from (injection.scheduled_scale); with DSRL's schedule
+(`distill_schedule=after_updates`) the distillation steps follow the K updates, each on its
+own minibatch, instead of one inside each update. JSRL's SAC agent (algos/jsrl.py) runs the
+same updates on its dsrl_sac path.
 """
 
 from __future__ import annotations
@@ -14,8 +19,16 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos.common import gradient_update
-from dlsrl_jax.algos.dlsrl.injection import adapter_features, injection_delta, joint_decode
+from dlsrl_jax.algos.dlsrl.injection import (
+    adapter_features,
+    delta_rows,
+    generate_actions,
+    joint_decode,
+    on_action_tokens,
+    scheduled_scale,
+)
 from dlsrl_jax.algos.dlsrl.latents import actor_latents
 from dlsrl_jax.algos.dlsrl.losses import (
     actor_loss,
@@ -24,6 +37,8 @@ from dlsrl_jax.algos.dlsrl.losses import (
     distillation_latents,
     distillation_loss,
     distillation_loss_from,
+    distillation_regression,
+    distillation_target,
     regulariser_target,
     td_target,
     td_target_from,
@@ -58,6 +73,7 @@ def _td_then_distillation(
     params: AgentParams,
     opt: AgentOptStates,
     hp: Hparams,
+    scale_now,
     gen_params,
     batch: dict,
     k_td,
@@ -69,10 +85,10 @@ def _td_then_distillation(
     """
     obs = batch["obs"]
     lat_next = actor_latents(spec, params.actor, hp, batch["next_obs"], k_td)
-    lat_hat, f_hat = distillation_latents(spec, params, hp, obs, k_distill)
-    # a' = G(o', z', lambda A(u')) and a^ = G(o, z^, lambda f^) in one generator call
+    lat_hat, f_hat = distillation_latents(spec, params, hp, scale_now, obs, k_distill)
+    # a' = G(o', z', delta(u')) and a^ = G(o, z^, delta(u^)) in one generator call
     next_actions, a_hat = joint_decode(
-        spec, policy, gen_params, params.mapper, hp, batch["next_obs"], lat_next, obs, lat_hat, inject_mask
+        spec, policy, gen_params, params.mapper, scale_now, batch["next_obs"], lat_next, obs, lat_hat, inject_mask
     )
     target = td_target_from(spec, params, hp, batch, lat_next, next_actions)
     q_act, q_act_opt, c_loss = gradient_update(
@@ -97,6 +113,7 @@ def critic_steps(
     params: AgentParams,
     opt: AgentOptStates,
     hp: Hparams,
+    scale_now,
     gen_params,
     batch: dict,
     k_td,
@@ -112,8 +129,10 @@ def critic_steps(
     Returns the new params and optimiser states and (critic loss, distillation loss, TD target).
     """
     if spec.has_action_critic and distill:
-        return _td_then_distillation(spec, policy, inject_mask, params, opt, hp, gen_params, batch, k_td, k_distill)
-    target = td_target(spec, policy, gen_params, params, hp, batch, k_td, inject_mask)
+        return _td_then_distillation(
+            spec, policy, inject_mask, params, opt, hp, scale_now, gen_params, batch, k_td, k_distill
+        )
+    target = td_target(spec, policy, gen_params, params, hp, scale_now, batch, k_td, inject_mask)
     name = "q_act" if spec.has_action_critic else "q_lat"  # dsrl_sac: TD on the stored z
     critic, critic_opt, c_loss = gradient_update(
         lambda p: critic_loss(spec, p, batch, target), getattr(params, name), getattr(opt, name), hp.critic_lr
@@ -128,6 +147,7 @@ def distill_step(
     params: AgentParams,
     opt: AgentOptStates,
     hp: Hparams,
+    scale_now,
     gen_params,
     obs: jax.Array,
     key,
@@ -137,7 +157,7 @@ def distill_step(
     Returns the new params and optimiser states and the distillation loss.
     """
     q_lat, q_lat_opt, (d_loss, _) = gradient_update(
-        lambda p: distillation_loss(spec, policy, gen_params, p, params, hp, obs, key, inject_mask),
+        lambda p: distillation_loss(spec, policy, gen_params, p, params, hp, scale_now, obs, key, inject_mask),
         params.q_lat,
         opt.q_lat,
         hp.critic_lr,
@@ -147,7 +167,7 @@ def distill_step(
 
 
 def _actor_and_alpha_steps(
-    spec: AgentSpec, params: AgentParams, opt: AgentOptStates, hp: Hparams, obs: jax.Array, key, actor_active
+    spec: AgentSpec, params: AgentParams, opt: AgentOptStates, hp: Hparams, scale_now, obs: jax.Array, key, actor_active
 ):
     """Steps 3-4: actor + mapper (Eq. 10) on resampled latents, then the temperature.
 
@@ -155,7 +175,7 @@ def _actor_and_alpha_steps(
     Returns the new params and optimiser states and (actor loss, regulariser, entropy log pi).
     """
     actor_and_mapper, actor_opt, (a_loss, (reg, logp)) = gradient_update(
-        lambda am: actor_loss(spec, am, params.q_lat, params.log_alpha, hp, obs, key),
+        lambda am: actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale_now, obs, key),
         (params.actor, params.mapper),
         opt.actor,
         hp.actor_lr,
@@ -177,15 +197,17 @@ def _actor_and_alpha_steps(
     )
 
 
-def _delta_abs(spec: AgentSpec, params: AgentParams, hp: Hparams, obs: jax.Array, key) -> jax.Array:
-    """Mean |delta| of the actor's squashed-mean latents after the update (0 without u)."""
+def _delta_abs(spec: AgentSpec, params: AgentParams, hp: Hparams, scale_now, obs: jax.Array, key) -> jax.Array:
+    """Mean |delta| of the actor's squashed-mean latents after the update (0 without u).
+
+    The published adapter's mean is over delta as the generator adds it (B, N_a, d_h), the plain
+    one's over its compact rows: the same value, rounded differently, and each as its runs recorded.
+    """
     if not spec.learns_u:
         return jnp.zeros(())
     lat = actor_latents(spec, params.actor, hp, obs, key, deterministic=True)
-    f = adapter_features(spec, params.mapper, lat.u)
-    if spec.published:
-        return jnp.mean(jnp.abs(injection_delta(spec, f, hp.lambda_inj, lat.g)))
-    return jnp.mean(jnp.abs(hp.lambda_inj * f))
+    rows = delta_rows(spec, adapter_features(spec, params.mapper, lat.u), scale_now, lat.g)
+    return jnp.mean(jnp.abs(on_action_tokens(spec, rows) if spec.published else rows))
 
 
 def update_step(
@@ -195,6 +217,7 @@ def update_step(
     params: AgentParams,
     opt: AgentOptStates,
     hp: Hparams,
+    scale_now,
     gen_params,
     batch: dict,
     key,
@@ -215,9 +238,11 @@ def update_step(
     chex.assert_shape([obs, batch["next_obs"]], (None, spec.obs_dim))
     chex.assert_shape(batch["actions"], (obs.shape[0],) + spec.z_shape)
     params, opt, (c_loss, d_loss, target) = critic_steps(
-        spec, policy, inject_mask, params, opt, hp, gen_params, batch, k_td, k_distill, distill
+        spec, policy, inject_mask, params, opt, hp, scale_now, gen_params, batch, k_td, k_distill, distill
     )
-    params, opt, (a_loss, reg, logp) = _actor_and_alpha_steps(spec, params, opt, hp, obs, k_actor, actor_active)
+    params, opt, (a_loss, reg, logp) = _actor_and_alpha_steps(
+        spec, params, opt, hp, scale_now, obs, k_actor, actor_active
+    )
     # 5. Target networks.
     if spec.has_action_critic:
         params = params.replace(q_act_target=polyak(params.q_act_target, params.q_act, hp.tau))
@@ -231,7 +256,7 @@ def update_step(
         td_target_mean=jnp.mean(target),
         entropy=-jnp.mean(logp),
         latent_kl=jnp.mean(reg) if spec.prior_kl else jnp.zeros(()),
-        delta_abs=_delta_abs(spec, params, hp, obs, k_actor),
+        delta_abs=_delta_abs(spec, params, hp, scale_now, obs, k_actor),
     )
     return params, opt, metrics
 
@@ -239,3 +264,139 @@ def update_step(
 def metrics_finite(metrics: dict) -> jax.Array:
     """True when every loss of an update is finite."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(v)) for v in metrics.values()]))
+
+
+# ----------------------------------------------------------------------------
+# K = UTD updates from the replay buffer (Algorithm 1, lines 8-14), the family's and JSRL's
+# ----------------------------------------------------------------------------
+
+
+def replay_updates(
+    spec: AgentSpec,
+    policy,
+    inject_mask,
+    utd: int,
+    actor_delay_updates: int,
+    prepare_batch: Callable[[dict], dict] | None = None,
+    prepare_hparams: Callable | None = None,
+):
+    """An `Algorithm.update`: `utd` minibatch updates of one agent's params and optimiser states.
+
+    actor_delay_updates: the first that many updates of the run train the critics only
+    (update_step's actor_active). prepare_batch / prepare_hparams adapt a replay
+    minibatch and the hyperparameters to what `spec`'s update expects (JSRL: SAC on the
+    stored actions). Returns (state, mean metrics, all losses finite, utd).
+    """
+
+    distill_after = spec.has_action_critic and spec.distill_steps_after > 0
+
+    def update(state, hp, gen_params, key):
+        hp_update = hp if prepare_hparams is None else prepare_hparams(hp)
+        scale_now = scheduled_scale(spec, hp, state.iteration, state.updates)
+
+        def one(carry, i):
+            params, opt, key = carry
+            key, k_batch, k_update = jax.random.split(key, 3)
+            batch = replay_lib.sample_rows(state.buffer, k_batch, spec.batch_size)
+            if prepare_batch is not None:
+                batch = prepare_batch(batch)
+            active = state.updates + i >= actor_delay_updates
+            params, opt, m = update_step(
+                spec,
+                policy,
+                inject_mask,
+                params,
+                opt,
+                hp_update,
+                scale_now,
+                gen_params,
+                batch,
+                k_update,
+                actor_active=active,
+                distill=not distill_after,
+            )
+            m["finite"] = metrics_finite(m).astype(jnp.float32)
+            return (params, opt, key), m
+
+        (params, opt, key), ms = jax.lax.scan(one, (state.params, state.opt, key), jnp.arange(utd, dtype=jnp.int32))
+        finite = jnp.all(ms.pop("finite") > 0)
+        if distill_after:
+            params, opt, d_losses = distillation_steps(
+                spec, policy, inject_mask, state.buffer, params, opt, hp_update, scale_now, gen_params, key
+            )
+            ms["distill_loss"] = d_losses
+            finite = finite & jnp.all(jnp.isfinite(d_losses))
+        return state.replace(params=params, opt=opt), jax.tree.map(jnp.mean, ms), finite, utd
+
+    return update
+
+
+def distillation_steps(spec: AgentSpec, policy, inject_mask, buffer, params, opt, hp, scale_now, gen_params, key):
+    """DSRL's schedule: spec.distill_steps_after steps of Eq. 9, each on a fresh minibatch.
+
+    One step after another (distill_step), or with spec.distill_batched the same steps from
+    batched_distillation_steps. Returns (params, optimiser states, the steps' losses).
+    """
+    if spec.distill_batched:
+        return batched_distillation_steps(
+            spec, policy, inject_mask, buffer, params, opt, hp, scale_now, gen_params, key
+        )
+
+    def one(carry, keys):
+        params, opt = carry
+        k_batch, k_distill = keys
+        obs = replay_lib.sample_rows(buffer, k_batch, spec.batch_size)["obs"]
+        params, opt, d_loss = distill_step(
+            spec, policy, inject_mask, params, opt, hp, scale_now, gen_params, obs, k_distill
+        )
+        return (params, opt), d_loss
+
+    (params, opt), d_losses = jax.lax.scan(one, (params, opt), _step_keys(key, spec.distill_steps_after))
+    return params, opt, d_losses
+
+
+def batched_distillation_steps(
+    spec: AgentSpec, policy, inject_mask, buffer, params, opt, hp, scale_now, gen_params, key
+):
+    """distillation_steps with every step's inputs and targets computed first, in one batch.
+
+    The steps' inputs and targets read only the actor, the mapper and Q_act, which these steps
+    leave as they are: so every step's minibatch, draw of (z^, u^), decode and sg[Q_act] are
+    computed first, as one batch of n x B rows (one generator call instead of n), and Q_lat then
+    takes its n gradient steps on them in order. The keys are those of the steps one by one, so
+    the result equals theirs up to float rounding (a matmul over n x B rows may round otherwise).
+    """
+    n, b = spec.distill_steps_after, spec.batch_size
+    k_batch, k_distill = _step_keys(key, n)
+    obs = jax.vmap(lambda k: replay_lib.sample_rows(buffer, k, b)["obs"])(k_batch)
+    lat, f_hat = jax.vmap(lambda o, k: distillation_latents(spec, params, hp, scale_now, o, k))(obs, k_distill)
+    rows = lambda x: x.reshape((n * b,) + x.shape[2:])  # noqa: E731  (n, B, ...) -> (n B, ...)
+    flat_obs, flat_lat = rows(obs), jax.tree.map(rows, lat)
+    a_hat = generate_actions(spec, policy, gen_params, params.mapper, scale_now, flat_obs, flat_lat, inject_mask)
+    target = distillation_target(spec, params.q_act, flat_obs, a_hat)
+    target = jnp.moveaxis(target.reshape((target.shape[0], n, b)), 1, 0)  # (n, heads, B)
+
+    def one(carry, step):
+        q_lat, q_lat_opt = carry
+        step_obs, step_lat, step_f, step_target = step
+        q_lat, q_lat_opt, (d_loss, _) = gradient_update(
+            lambda p: distillation_regression(spec, p, step_obs, step_lat, step_f, step_target),
+            q_lat,
+            q_lat_opt,
+            hp.critic_lr,
+            has_aux=True,
+        )
+        return (q_lat, q_lat_opt), d_loss
+
+    (q_lat, q_lat_opt), d_losses = jax.lax.scan(one, (params.q_lat, opt.q_lat), (obs, lat, f_hat, target))
+    return params.replace(q_lat=q_lat), opt.replace(q_lat=q_lat_opt), d_losses
+
+
+def _step_keys(key, n: int):
+    """The (k_batch, k_distill) of n steps that each split (key, k_batch, k_distill) from the last key."""
+
+    def one(k, _):
+        k, k_batch, k_distill = jax.random.split(k, 3)
+        return k, (k_batch, k_distill)
+
+    return jax.lax.scan(one, key, None, length=n)[1]
