@@ -32,11 +32,16 @@ seeds and float hyperparameters are one compiled program, and the leading
 axis is what a device mesh can shard later. The generator's params are a
 shared argument (vmapped with in_axes=None), never part of the state.
 
-Rewards (DSRL): per executed step `env reward + reward_shift` (sparse 1 on
-success, shift -1: every step costs -1 until success), summed over the chunk.
-The chunk's discount is gamma^k with k the executed steps; `terminal` (no
-bootstrap) is set only when the episode terminated by success, while time-limit
-truncation bootstraps.
+Rewards (DSRL): per executed step `env reward + reward_shift` (sparse: 1 on a
+step whose success predicate holds; shift -1: every other step costs -1), summed
+over the chunk, with `discount_steps` the executed steps k. `terminal` (no
+bootstrap) is `done and not truncated`. With `episode_end="time_limit"` (the
+default: robomimic for DSRL, envs/time_limit.py) success does not end a training
+episode, every step pays its own success reward, and the time limit is terminal;
+with "success" the first success ends it (terminal) and the time limit is a
+truncation that bootstraps. The learner discounts a chunk by gamma once
+(`discount_mode="chunk"`, the default, DSRL) or by gamma^k ("step";
+algos/dlsrl/losses.py). Evaluation episodes always end at the first success.
 """
 
 from __future__ import annotations

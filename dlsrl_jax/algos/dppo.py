@@ -14,7 +14,9 @@ and not learned from; the presets set 0):
    as DPPO does, giving one log-probability per (transition, denoising step));
 2. GAE at the env-step (chunk) level: delta = r + gamma^k (1 - terminal) V(o')
    - V(o), accumulated with gamma^k lambda over the round, cut where an
-   episode ended (a time limit bootstraps through V(o'), success does not);
+   episode ended (DPPO's presets end training episodes at success, episode_end
+   "success": a time limit bootstraps through V(o'), success does not; DPPO
+   discounts by gamma^k whatever `discount_mode` says);
    returns = advantages + V(o);
 3. `dppo_epochs` epochs of shuffled minibatches (`batch_size` transitions,
    the remainder dropped): per minibatch, advantages normalised, shared by
@@ -124,8 +126,9 @@ def reduce_logprobs(logp: jax.Array) -> jax.Array:
 def gae(reward, discount, terminal, done, values, next_values, lam):
     """(advantages, returns), all (T, N): GAE over a round, cut where an episode ended.
 
-    discount: gamma^k per transition; terminal: no bootstrap (success); done: the
-    episode ended (success or time limit), so the next row starts a new one.
+    discount: gamma^k per transition; terminal: no bootstrap (the loop's done and not
+    truncated: success under DPPO's presets); done: the episode ended, so the next row
+    starts a new one.
     """
     delta = reward + discount * (1.0 - terminal) * next_values - values
 

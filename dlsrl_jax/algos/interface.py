@@ -12,9 +12,11 @@ generator's params are an argument, never part of what an optimiser holds.
 A transition (what `store` receives) is a dict of (N,)-batched arrays over
 the training envs: obs, actions (N, H, d_a), reward (summed over the executed
 steps of the chunk), next_obs (before any reset), discount_steps (executed
-steps k), terminal (1 if the episode ended by success: no bootstrap), done
-(the episode ended: success or time limit), success, episode_steps (the env's
-step counter after the chunk).
+steps k), terminal (1 where the episode ended with no bootstrap: done and not
+truncated; with `episode_end="time_limit"`, the default, that is the time limit, with
+"success" the first success), done (the episode ended: its time limit, or with
+"success" also its first success), success, episode_steps (the env's step counter
+after the chunk).
 """
 
 from __future__ import annotations

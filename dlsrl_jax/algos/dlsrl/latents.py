@@ -110,8 +110,9 @@ class Latents:
         magnitude rescales outside the policy). The density of z itself is lower by
         dim(z) log m (25.7 nats at m = 2.5, dim 28), a constant that leaves the actor's and
         alpha's gradients alone but, in the soft TD target, adds alpha dim(z) log m to every
-        chunk's value: a living bonus that, with success ending the episode, pays the agent
-        for not succeeding (the gpu-scale Can collapse, docs/RESULTS.md).
+        chunk's value: a living bonus that, with success ending the episode (episode_end
+        "success"), pays the agent for not succeeding (the gpu-scale Can collapse,
+        docs/RESULTS.md).
         """
         return self.logp_z_unit if spec.learns_z else self.logp_u
 
