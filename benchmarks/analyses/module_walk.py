@@ -17,14 +17,14 @@ they are no step of the walk (nor are class bodies), but a call one of them make
 its module.
 
 The walk keeps the first call of each function (code object); a later call of a function
-already read is not followed again. For each kept call, from caller function C (module c)
-to callee F (module f), with the reader last in module r (the module of the function read
-before):
-  climb back up     r != c: the reader goes back up to the caller's module first
-  stay              f == c: the call stays in its module
-  new room          f != c and f was not entered before
-  return to a room  f != c and f was entered before: a module already left, not the caller's
-and `entries` counts, per module, the calls that enter it from another (new room or return).
+already read is not followed again. The reader is in the module of the function read last;
+each kept call goes from its caller's module c to the callee's module f:
+  climb back up     the reader is not in c: it goes back up to the caller's module first
+  stay              f == c: the call stays within its module
+  return to a room  f != c, entered before: a module already left, not the caller's
+  new room          f entered for the first time
+(a call may be a climb and then one of the other three), and `entries` counts, per module,
+the calls that enter it from another (returns and new rooms).
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import tempfile
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 LIBRARY = tuple(str(ROOT / d) + "/" for d in ("dlsrl_jax", "configs", "envs")) + (str(ROOT / "train.py"),)
+START = "dlsrl_jax/driver.py"  # where the walk starts: run_training
 
 
 def module_of(filename: str) -> str | None:
@@ -48,12 +49,20 @@ def module_of(filename: str) -> str | None:
     return str(pathlib.Path(filename).relative_to(ROOT))
 
 
+def _library_caller(frame):
+    """The nearest library frame above `frame`, or None."""
+    frame = frame.f_back
+    while frame is not None and module_of(frame.f_code.co_filename) is None:
+        frame = frame.f_back
+    return frame
+
+
 class WalkRecorder:
-    """A sys.setprofile hook that keeps the first call of each library function, with its caller."""
+    """A sys.setprofile hook that keeps the first call of each library function, with its callers."""
 
     def __init__(self):
         self.seen: set = set()
-        self.calls: list[tuple[str, str, str, str]] = []  # (caller module, caller, callee module, callee)
+        self.calls: list[dict] = []  # caller_module, caller, callee_module, callee
 
     def __call__(self, frame, event, arg):
         if event != "call":
@@ -65,29 +74,35 @@ class WalkRecorder:
         if module is None or not code.co_flags & inspect.CO_OPTIMIZED or code.co_name.startswith("<"):
             return  # not the library's; a module or class body; part of the function around it (a lambda)
         self.seen.add(code)
-        caller = frame.f_back
-        while caller is not None and module_of(caller.f_code.co_filename) is None:
-            caller = caller.f_back
+        caller = _library_caller(frame)
         if caller is None:
             return  # the root (run_training itself)
-        self.calls.append((module_of(caller.f_code.co_filename), caller.f_code.co_qualname, module, code.co_qualname))
+        self.calls.append(
+            dict(
+                caller_module=module_of(caller.f_code.co_filename),
+                caller=caller.f_code.co_qualname,
+                callee_module=module,
+                callee=code.co_qualname,
+            )
+        )
 
 
-def count_moves(calls: list[tuple[str, str, str, str]], start: str) -> dict:
+def count_moves(calls: list[dict], start: str = START) -> dict:
     """The walk's moves (module docstring) from the first-call list, the reader starting in `start`."""
     counts = collections.Counter()
     entries = collections.Counter()
     visited, here = {start}, start
-    for caller_module, _, callee_module, _ in calls:
-        if caller_module != here:
+    for call in calls:
+        caller, callee = call["caller_module"], call["callee_module"]
+        if caller != here:
             counts["climbs_back_up"] += 1
-        if callee_module == caller_module:
+        if callee == caller:
             counts["stays"] += 1
         else:
-            counts["returns_to_a_room" if callee_module in visited else "new_rooms"] += 1
-            entries[callee_module] += 1
-            visited.add(callee_module)
-        here = callee_module
+            counts["returns_to_a_room" if callee in visited else "new_rooms"] += 1
+            entries[callee] += 1
+            visited.add(callee)
+        here = callee
     return dict(
         functions_read=len(calls) + 1,
         stays=counts["stays"],
@@ -98,7 +113,7 @@ def count_moves(calls: list[tuple[str, str, str, str]], start: str) -> dict:
     )
 
 
-def tiny_training(algo: str, out: pathlib.Path):
+def tiny_training(algo: str, out: pathlib.Path) -> list[dict]:
     """run_training of the toy task at tiny_config(algo=...), under the recorder; returns its calls."""
     sys.path.insert(0, str(ROOT / "tests"))
     sys.path.insert(0, str(ROOT))
@@ -124,14 +139,13 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as out:
         calls = tiny_training(args.algo, pathlib.Path(out))
-    result = count_moves(calls, "dlsrl_jax/driver.py")
+    result = count_moves(calls)
     if args.walk:
-        for caller_module, caller, callee_module, callee in calls:
-            print(f"{caller_module}:{caller} -> {callee_module}:{callee}")
+        for c in calls:
+            print(f"{c['caller_module']}:{c['caller']} -> {c['callee_module']}:{c['callee']}")
     print(json.dumps(result, indent=1))
     if args.json:
-        walk = [dict(zip(("caller_module", "caller", "callee_module", "callee"), c)) for c in calls]
-        pathlib.Path(args.json).write_text(json.dumps({**result, **({"walk": walk} if args.walk else {})}, indent=1))
+        pathlib.Path(args.json).write_text(json.dumps({**result, **({"walk": calls} if args.walk else {})}, indent=1))
     return 0
 
 
