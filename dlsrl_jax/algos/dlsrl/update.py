@@ -66,44 +66,13 @@ def polyak(target, online, tau):
     return jax.tree.map(lambda t, o: (1.0 - tau) * t + tau * o, target, online)
 
 
-def _td_then_distillation(
-    spec: AgentSpec,
-    policy,
-    inject_mask,
-    params: AgentParams,
-    opt: AgentOptStates,
-    hp: Hparams,
-    scale_now,
-    gen_params,
-    batch: dict,
-    k_td,
-    k_distill,
-):
-    """TD step of Q_act, then Q_lat distilled from the updated Q_act (Eq. 9), on one minibatch.
-
-    The TD target's a' and distillation's a^ are decoded in one generator call.
-    """
-    obs = batch["obs"]
-    lat_next = actor_latents(spec, params.actor, hp, batch["next_obs"], k_td)
-    lat_hat, f_hat = distillation_latents(spec, params, hp, scale_now, obs, k_distill)
-    # a' = G(o', z', delta(u')) and a^ = G(o, z^, delta(u^)) in one generator call
-    next_actions, a_hat = joint_decode(
-        spec, policy, gen_params, params.mapper, scale_now, batch["next_obs"], lat_next, obs, lat_hat, inject_mask
+def _td_step(spec: AgentSpec, params: AgentParams, opt: AgentOptStates, hp: Hparams, batch: dict, target):
+    """One TD step of the critic on stored chunks: Q_act on (o, a), or for dsrl_sac Q_lat on the stored z."""
+    name = "q_act" if spec.has_action_critic else "q_lat"
+    critic, critic_opt, c_loss = gradient_update(
+        lambda p: critic_loss(spec, p, batch, target), getattr(params, name), getattr(opt, name), hp.critic_lr
     )
-    target = td_target_from(spec, params, hp, batch, lat_next, next_actions)
-    q_act, q_act_opt, c_loss = gradient_update(
-        lambda p: critic_loss(spec, p, batch, target), params.q_act, opt.q_act, hp.critic_lr
-    )
-    params, opt = params.replace(q_act=q_act), opt.replace(q_act=q_act_opt)
-    # gradients to nu only
-    q_lat, q_lat_opt, (d_loss, _) = gradient_update(
-        lambda p: distillation_loss_from(spec, p, params.q_act, obs, lat_hat, f_hat, a_hat),
-        params.q_lat,
-        opt.q_lat,
-        hp.critic_lr,
-        has_aux=True,
-    )
-    return params.replace(q_lat=q_lat), opt.replace(q_lat=q_lat_opt), (c_loss, d_loss, target)
+    return params.replace(**{name: critic}), opt.replace(**{name: critic_opt}), c_loss
 
 
 def critic_steps(
@@ -123,21 +92,32 @@ def critic_steps(
     """Steps 1-2 of an update: TD for the critic on stored chunks, then distillation into Q_lat.
 
     With an action critic (DLSRL), Q_act is trained by TD on (o, a) and Q_lat is distilled from
-    the updated Q_act (Eq. 9) on the same minibatch, unless `distill` is False (DSRL's schedule
-    distils after the iteration's updates instead: distill_step); without one (dsrl_sac),
-    Q_lat(o, z) is trained by TD directly.
-    Returns the new params and optimiser states and (critic loss, distillation loss, TD target).
+    the updated Q_act (Eq. 9) on the same minibatch, the TD target's a' and distillation's a^
+    decoded in one generator call; unless `distill` is False (DSRL's schedule distils after the
+    iteration's updates instead: distill_step). Without one (dsrl_sac), Q_lat(o, z) is trained
+    by TD directly. Returns the new params and optimiser states and (critic loss, distillation
+    loss, TD target).
     """
-    if spec.has_action_critic and distill:
-        return _td_then_distillation(
-            spec, policy, inject_mask, params, opt, hp, scale_now, gen_params, batch, k_td, k_distill
-        )
-    target = td_target(spec, policy, gen_params, params, hp, scale_now, batch, k_td, inject_mask)
-    name = "q_act" if spec.has_action_critic else "q_lat"  # dsrl_sac: TD on the stored z
-    critic, critic_opt, c_loss = gradient_update(
-        lambda p: critic_loss(spec, p, batch, target), getattr(params, name), getattr(opt, name), hp.critic_lr
+    if not (spec.has_action_critic and distill):
+        target = td_target(spec, policy, gen_params, params, hp, scale_now, batch, k_td, inject_mask)
+        params, opt, c_loss = _td_step(spec, params, opt, hp, batch, target)
+        return params, opt, (c_loss, jnp.zeros(()), target)
+    obs = batch["obs"]
+    lat_next = actor_latents(spec, params.actor, hp, batch["next_obs"], k_td)
+    lat_hat, f_hat = distillation_latents(spec, params, hp, scale_now, obs, k_distill)
+    next_actions, a_hat = joint_decode(
+        spec, policy, gen_params, params.mapper, scale_now, batch["next_obs"], lat_next, obs, lat_hat, inject_mask
     )
-    return (params.replace(**{name: critic}), opt.replace(**{name: critic_opt}), (c_loss, jnp.zeros(()), target))
+    target = td_target_from(spec, params, hp, batch, lat_next, next_actions)
+    params, opt, c_loss = _td_step(spec, params, opt, hp, batch, target)
+    q_lat, q_lat_opt, (d_loss, _) = gradient_update(  # gradients to nu only
+        lambda p: distillation_loss_from(spec, p, params.q_act, obs, lat_hat, f_hat, a_hat),
+        params.q_lat,
+        opt.q_lat,
+        hp.critic_lr,
+        has_aux=True,
+    )
+    return params.replace(q_lat=q_lat), opt.replace(q_lat=q_lat_opt), (c_loss, d_loss, target)
 
 
 def distill_step(
