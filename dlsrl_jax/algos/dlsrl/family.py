@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from configs.train import TrainConfig
 from dlsrl_jax import replay as replay_lib
@@ -158,7 +159,8 @@ def injection_report(spec: AgentSpec, policy, inject_mask, state, hp, scale_now,
     delta = injection_delta(spec, f, scale_now, lat.g)
     feature = bounded_feature(spec.adapter, f) if spec.published else f
     hidden = policy.action_token_rms(jax.lax.stop_gradient(gen_params), obs, lat.z)
-    blocks = [i for i in range(policy.num_blocks) if inject_mask is None or float(inject_mask[i]) > 0]
+    mask = None if inject_mask is None else np.asarray(inject_mask)  # a constant: indexed on the host
+    blocks = [i for i in range(policy.num_blocks) if mask is None or mask[i] > 0]
     delta_rms = jnp.sqrt(jnp.mean(jnp.square(delta)))
     out.update(
         delta_rms=delta_rms,
