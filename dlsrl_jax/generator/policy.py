@@ -16,6 +16,7 @@ import chex
 import jax
 import jax.numpy as jnp
 
+from configs.train import GENERATORS
 from dlsrl_jax.generator import diffusion, flow, normalizer
 from dlsrl_jax.generator.transformer import (
     NUM_CONTEXT_TOKENS,
@@ -25,7 +26,7 @@ from dlsrl_jax.generator.transformer import (
     transformer_hidden_states,
 )
 
-KINDS = ("diffusion", "flow")
+KINDS = GENERATORS  # the generator kinds, declared with the run's settings (configs/train.py)
 DEFAULT_NUM_SAMPLE_STEPS = {"diffusion": 8, "flow": 10}
 ALLOWED_NUM_TRAIN_STEPS = (20, 100)
 

@@ -16,6 +16,7 @@ from configs import tasks as tasks_lib
 from dlsrl_jax import data as data_lib
 from dlsrl_jax import obs_range
 from dlsrl_jax.generator import checkpoint
+from dlsrl_jax.generator.policy import KINDS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--root", default=None, help="policies folder (default: the shipped dlsrl_jax/policies)")
     args = p.parse_args(argv)
-    for kind in ("diffusion", "flow"):
+    for kind in KINDS:
         directory = checkpoint.policy_dir(args.env, kind, args.root)
         recipe = checkpoint.read_metadata(directory)["metadata"]["recipe"]
         demos = data_lib.load_or_collect(
