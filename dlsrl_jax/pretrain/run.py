@@ -224,14 +224,7 @@ def pretrain_one(
     out_dir = policy_dir(env_name, kind, out_root)
     provenance = _provenance(env_name, kind, recipe, data_path, demos, finite, len(obs), command, max_train_seconds)
     latest = pathlib.Path(resume_dir or default_resume_dir(env_name, kind)) / "latest"
-    identity = dict(
-        env=env_name,
-        generator=kind,
-        recipe=recipe.to_dict(),
-        arch=arch,
-        data_sha256=provenance["data"]["sha256"],
-        steps_per_call=steps_per_call,
-    )
+    identity = _resume_identity(env_name, kind, recipe, arch, provenance, steps_per_call)
     run = RunRecord(tuple(recipe.target_success))
     start = None
     if resume:
@@ -263,6 +256,18 @@ def pretrain_one(
     meta = _keep_and_save(trained, losses, recipe, run, probe, evaluate, provenance, out_dir)
     _print_kept(f"[{env_name} {kind}]", meta, out_dir)
     return meta
+
+
+def _resume_identity(env_name: str, kind: str, recipe: PretrainRecipe, arch: dict, provenance: dict, steps_per_call):
+    """What a saved training state must match to be resumed: task, generator, recipe, architecture, data, call size."""
+    return dict(
+        env=env_name,
+        generator=kind,
+        recipe=recipe.to_dict(),
+        arch=arch,
+        data_sha256=provenance["data"]["sha256"],
+        steps_per_call=steps_per_call,
+    )
 
 
 def _partial_saver(provenance: dict, out_dir, latest, identity: dict, run: RunRecord, steps: int, fallback_params):
