@@ -134,10 +134,18 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
         INTERVALS * loop_lib.cached_programs(tiny_config(), shared_env(), shared_policy()).iterations_per_interval
     )
     assert sorted(set(ticks)) == list(range(1, iterations + 1))  # 2 iterations per interval: a tick each
-    # the base evaluation's bar: episodes end one chunk step after another, until all have
+    # every evaluation's bar (the base policy's, then each interval's): its episodes end one chunk
+    # step after another, from the first chunk on, until all have
     cfg = tiny_config()
-    assert [c for c, _ in ended] == sorted(c for c, _ in ended) and ended[0][0] == 1
-    assert ended[-1][1] == cfg.eval_episodes + cfg.selection_episodes
+    evaluations = []
+    for chunk, n in ended:
+        if chunk == 1 and (not evaluations or evaluations[-1][-1][0] != 1):
+            evaluations.append([])
+        evaluations[-1].append((chunk, n))
+    assert len(evaluations) == 1 + INTERVALS
+    for calls in evaluations:
+        assert [c for c, _ in calls] == sorted(c for c, _ in calls) and calls[0][0] == 1
+        assert calls[-1][1] == cfg.eval_episodes + cfg.selection_episodes
     err = capsys.readouterr().err
     assert "evaluating the frozen base policy" in err and "the first interval compiles" in err
 
