@@ -147,7 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help="devices to spread the run over, in "
         "[1, number of devices]; 0 = all (a sweep uses the largest count that divides its "
-        "agents) (default: %(default)s)",
+        "agents), except on the CPU, where 0 trains on one device and the per-core devices split "
+        "the evaluations (--eval-devices) (default: %(default)s)",
     )
     g.add_argument(
         "--shard",
@@ -274,6 +275,17 @@ def stopped_text(cfg: config_lib.TrainConfig, out: pathlib.Path, argv: list[str]
     return f"stopped: {out} holds {held}; continue the run with: {resume_command(argv, out)}"
 
 
+def training_devices(args: argparse.Namespace) -> int | None:
+    """--devices for the training program: as given; 0 means all devices, except on the CPU, whose
+    per-core devices serve the evaluations (--eval-devices) while training stays on one, as in the
+    committed runs (a split changes a float's last bits)."""
+    import jax
+
+    if args.devices:
+        return args.devices
+    return 1 if jax.default_backend() == "cpu" else None
+
+
 def _train(cfg: config_lib.TrainConfig, out: pathlib.Path, args: argparse.Namespace, say, stop):
     """Load the base policy and the env, then train (driver.run_training); the result."""
     from dlsrl_jax import compile_cache, distributed, driver
@@ -290,7 +302,7 @@ def _train(cfg: config_lib.TrainConfig, out: pathlib.Path, args: argparse.Namesp
 
     env = envs.make(cfg.env)
     num_agents = len(driver.enumerate_agents(cfg, pathlib.Path(out)))
-    placement = distributed.plan_placement(num_agents, cfg.num_envs, devices=args.devices or None, layout=args.shard)
+    placement = distributed.plan_placement(num_agents, cfg.num_envs, devices=training_devices(args), layout=args.shard)
     return driver.run_training(cfg, env, policy, out, progress=not args.no_progress, placement=placement, stop=stop)
 
 
@@ -301,6 +313,9 @@ def main(argv: list[str] | None = None) -> int:
     stopped by Ctrl-C (dlsrl_jax/interrupt.py), with the command that continues the run.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
+    from dlsrl_jax import host_devices
+
+    host_devices.request_cpu_devices()  # one CPU device per core, for the evaluations (--eval-devices)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

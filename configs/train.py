@@ -406,6 +406,16 @@ class TrainConfig:
         "per evaluation, which alone choose checkpoints/best and tuning (0: no "
         "best checkpoint)",
     )
+    eval_devices: int = setting(
+        0,
+        range=(0, 1024),
+        group="evaluation",
+        legacy=1,
+        help="CPU devices each evaluation's episodes are split over, one part per core in parallel "
+        "(dlsrl_jax/host_devices.py): 0 one per core when JAX runs on the CPU, 1 one batch (the "
+        "layout of the committed results; per-episode outcomes depend on the batch's float "
+        "rounding), k the first k; ignored on a GPU",
+    )
     eval_seed: int = setting(
         0,
         range=(0, 2**31 - 1),

@@ -159,7 +159,9 @@ def config_identity(cfg: TrainConfig) -> dict:
     so that a change of, say, the preset's lambda_inj does not orphan their runs.
     """
     d = cfg.to_json()
-    for k in ("out", "resume", "checkpoints"):
+    # where it runs, not what: the evaluation's split over CPU devices changes only the last bits
+    # of a float, as another host does (dlsrl_jax/host_devices.py)
+    for k in ("out", "resume", "checkpoints", "eval_devices"):
         d.pop(k, None)
     # Fields added after runs were made are left out at their default value, so those runs
     # (whose saved identity lacks them) still resume and still count as done.

@@ -56,7 +56,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from configs.train import TrainConfig
-from dlsrl_jax import algos
+from dlsrl_jax import algos, host_devices
 from dlsrl_jax import episodes as episodes_lib
 from dlsrl_jax.algos.hparams import Hparams
 from dlsrl_jax.algos.interface import Algorithm
@@ -133,7 +133,9 @@ def reset_done(env, env_state, key):
     return tree_where(env_state.done > 0, fresh, env_state)
 
 
-def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int, progress: bool = False) -> dict:
+def rollout_episodes(
+    env, act, episodes: episodes_lib.EvalEpisodes, horizon: int, progress: bool = False, part_axis: str | None = None
+) -> dict:
     """Run every episode of `episodes` to its end under the acting policy `act`: per-episode results.
 
     The evaluation of any acting policy on the protocol's episodes
@@ -147,7 +149,9 @@ def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int
 
     Returns dict(success (n,) 1.0 if any executed step succeeded, length (n,)
     executed control steps). progress: each chunk step reports the episodes ended so far to
-    the host (report_evaluation); it reads the carry only, so no number changes.
+    the host (report_evaluation); it reads the carry only, so no number changes. part_axis:
+    the mesh axis this call is one part of (the episodes split over CPU devices,
+    dlsrl_jax/host_devices.py), so that each part's report says which part it is.
     """
     n = episodes.num_episodes
     max_chunks = math.ceil(env.max_episode_steps / horizon)
@@ -166,7 +170,8 @@ def rollout_episodes(env, act, episodes: episodes_lib.EvalEpisodes, horizon: int
         length = length + chunk["steps"]
         alive = alive * (1.0 - chunk["done"])
         if progress:
-            jax.debug.callback(report_evaluation, t + 1, jnp.sum(1.0 - alive))
+            part = jnp.int32(0) if part_axis is None else jax.lax.axis_index(part_axis)
+            jax.debug.callback(report_evaluation, t + 1, jnp.sum(1.0 - alive), part)
         return env_state, alive, success, length, t + 1
 
     env_state = jax.vmap(env.reset)(episodes.reset_keys)
@@ -213,19 +218,20 @@ def set_progress_listener(listener) -> None:
 
 
 # Where an evaluation's progress goes: built with progress on, every chunk step of every
-# agent's evaluation calls `report_evaluation(chunk, episodes ended)` (one agent per call).
+# agent's evaluation (of every part, where the episodes are split over CPU devices) calls
+# `report_evaluation(chunk, episodes ended, part)` (one agent per call).
 _EVALUATION_LISTENER: list = [None]
 
 
-def report_evaluation(chunk, episodes_ended) -> None:
-    """Host callback of the evaluation program: one agent's episodes ended by chunk `chunk`."""
+def report_evaluation(chunk, episodes_ended, part=0) -> None:
+    """Host callback of the evaluation program: one agent's episodes of part `part` ended by chunk `chunk`."""
     listener = _EVALUATION_LISTENER[0]
     if listener is not None:
-        listener(int(chunk), int(episodes_ended))
+        listener(int(chunk), int(episodes_ended), int(part))
 
 
 def set_evaluation_listener(listener) -> None:
-    """listener(chunk, episodes ended) or None; read by evaluation programs built with progress on."""
+    """listener(chunk, episodes ended, part) or None; read by evaluation programs built with progress on."""
     _EVALUATION_LISTENER[0] = listener
 
 
@@ -353,9 +359,11 @@ def _interval_program(cfg: TrainConfig, env, policy, algo, progress_ticks: int =
     return train_interval
 
 
-def _evaluation_programs(env, algo, horizon: int, progress: bool = False):
+def _evaluation_programs(env, algo, horizon: int, progress: bool = False, devices: list | None = None):
     """evaluate (the agents' own policies) and evaluate_base (the frozen one): one compiled
-    program, the `base` flag traced."""
+    program, the `base` flag traced. devices: CPU devices to split each agent's episodes over
+    (dlsrl_jax/host_devices.py), None: one batch."""
+    part_axis = None if devices is None else host_devices.EPISODE_AXIS
 
     # ---- evaluation ---------------------------------------------------------
     def evaluate_one(state: TrainState, hp: Hparams, gen_params, base, episodes):
@@ -368,7 +376,7 @@ def _evaluation_programs(env, algo, horizon: int, progress: bool = False):
         def act(obs, keys):
             return algo.eval_act(state, hp, gen_params, obs, keys, base)
 
-        return rollout_episodes(env, act, episodes, horizon, progress)
+        return rollout_episodes(env, act, episodes, horizon, progress, part_axis)
 
     def evaluate_any(states, hp, gen_params, base, episodes):
         """Every agent on `episodes`: shared ((n, 2) keys) or per agent ((agents, n, 2) keys)."""
@@ -376,15 +384,19 @@ def _evaluation_programs(env, algo, horizon: int, progress: bool = False):
             return jax.vmap(lambda s, h, e: evaluate_one(s, h, gen_params, base, e))(states, hp, episodes)
         return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base, episodes))(states, hp)
 
-    evaluate_jit = jax.jit(evaluate_any)
+    if devices is None:
+        evaluate_jit, place = jax.jit(evaluate_any), lambda tree: tree
+    else:
+        split, place = host_devices.split_episodes(evaluate_any, devices)
+        evaluate_jit = jax.jit(split)
 
     def evaluate(states, hp, gen_params, episodes: episodes_lib.EvalEpisodes):
         """The agents' own policies (the frozen one for algo=base) on `episodes`."""
-        return evaluate_jit(states, hp, gen_params, jnp.asarray(not algo.learns), episodes)
+        return evaluate_jit(*place((states, hp, gen_params, jnp.asarray(not algo.learns), episodes)))
 
     def evaluate_base(states, hp, gen_params, episodes: episodes_lib.EvalEpisodes):
         """The frozen base policy, on the same episodes (same compiled program)."""
-        return evaluate_jit(states, hp, gen_params, jnp.asarray(True), episodes)
+        return evaluate_jit(*place((states, hp, gen_params, jnp.asarray(True), episodes)))
 
     evaluate._cache_size = evaluate_jit._cache_size  # the compile counter the tests read
     evaluate_base._cache_size = evaluate_jit._cache_size
@@ -440,7 +452,8 @@ def build_programs(
         """Fresh states; gen_params defaults to the policy's (DPPO copies them into its state)."""
         return commit_to_device(init_jit(keys, hp, policy.params if gen_params is None else gen_params))
 
-    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon, evaluation_progress)
+    devices = host_devices.evaluation_devices(cfg.eval_devices)
+    evaluate, evaluate_base = _evaluation_programs(eval_env, algo, horizon, evaluation_progress, devices)
     train_interval = _interval_program(cfg, env, policy, algo, progress_ticks)
     return Programs(
         algorithm=algo,

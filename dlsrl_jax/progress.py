@@ -62,14 +62,18 @@ class RunProgress:
         reports each agent's ended episodes per chunk."""
         if not self.shown:
             return
-        bar = tqdm(total=episodes_per_agent * num_agents, unit="episode", dynamic_ncols=True, desc=label, leave=leave)
-        ended: dict[int, list[int]] = {}
+        total = episodes_per_agent * num_agents
+        bar = tqdm(total=total, unit="episode", dynamic_ncols=True, desc=label, leave=leave)
+        ended: dict[tuple[int, int], list[int]] = {}
+        part_ended: dict[int, int] = {}  # part of a split evaluation -> its episodes ended, all agents
 
-        def listen(chunk: int, episodes_ended: int) -> None:
-            counts = ended.setdefault(chunk, [])
+        def listen(chunk: int, episodes_ended: int, part: int = 0) -> None:
+            counts = ended.setdefault((part, chunk), [])
             counts.append(episodes_ended)
-            if len(counts) == num_agents:  # every agent has reported this chunk
-                bar.update(max(0, sum(ended.pop(chunk)) - bar.n))
+            if len(counts) == num_agents:  # every agent has reported this chunk of this part
+                part_ended[part] = sum(ended.pop((part, chunk)))
+                # a split evaluation's padding episodes count as ended too: the bar stops at its total
+                bar.update(max(0, min(total, sum(part_ended.values())) - bar.n))
 
         self._evaluation_bar = bar
         loop_lib.set_evaluation_listener(listen)

@@ -125,7 +125,7 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
         loop_lib,
         "set_evaluation_listener",
         lambda f: loop_lib._EVALUATION_LISTENER.__setitem__(
-            0, None if f is None else (lambda chunk, n: (ended.append((chunk, n)), f(chunk, n)))
+            0, None if f is None else (lambda chunk, n, part: (ended.append((chunk, n)), f(chunk, n, part)))
         ),
     )
     shown = driver.run_training(tiny_config(), shared_env(), shared_policy(), tmp_path, progress=True)
