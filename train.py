@@ -315,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     from dlsrl_jax import host_devices
 
-    host_devices.request_cpu_devices()  # one CPU device per core, for the evaluations (--eval-devices)
+    host_devices.request_cpu_devices()  # two CPU devices per core, for the evaluations (--eval-devices)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -411,10 +411,10 @@ class TrainConfig:
         range=(0, 1024),
         group="evaluation",
         legacy=1,
-        help="CPU devices each evaluation's episodes are split over, one part per core in parallel "
-        "(dlsrl_jax/host_devices.py): 0 one per core when JAX runs on the CPU, 1 one batch (the "
-        "layout of the committed results; per-episode outcomes depend on the batch's float "
-        "rounding), k the first k; ignored on a GPU",
+        help="CPU devices each evaluation's episodes are split over, the parts run in parallel "
+        "(dlsrl_jax/host_devices.py): 0 every CPU device (train.py starts JAX with two per core), 1 "
+        "one batch (the layout of the earlier committed results; per-episode outcomes depend on "
+        "the batch's float rounding), k the first k; ignored on a GPU",
     )
     eval_seed: int = setting(
         0,

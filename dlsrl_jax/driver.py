@@ -355,9 +355,11 @@ def _train_intervals(run: _Run, args, rows, best, intervals: range, wall_offset,
 def _evaluate_base(run: _Run, args, shown, start: float):
     """The frozen base policy's evaluation rows (the first row of every agent), with its phase lines."""
     cfg, agents = run.cfg, run.agents
+    parts = run.programs.evaluation_parts
+    layout = "in one batch" if parts == 1 else f"split over {parts} CPU devices (--eval-devices)"
     shown.say(
         f"evaluating the frozen base policy: {cfg.eval_episodes} reporting + {cfg.selection_episodes} "
-        f"selection episodes x {len(agents)} agents in one batch (the first evaluation compiles)"
+        f"selection episodes x {len(agents)} agents {layout} (the first evaluation compiles)"
     )
     shown.evaluating(cfg.eval_episodes + cfg.selection_episodes, len(agents), "base policy")
     try:
@@ -405,6 +407,7 @@ def _train_and_record(run: _Run, args, rows: dict, best: dict, interval: int, wa
             interval_env_steps=programs.iterations_per_interval * programs.env_steps_per_iteration,
             train_seconds=t1 - t0,
             eval_seconds=time.time() - t1,
+            eval_parts=programs.evaluation_parts,
         )
         check_finite(agents, bad, programs.env_steps_per_iteration, latest if cfg.checkpoints else None)
         wall = wall_offset + time.time()

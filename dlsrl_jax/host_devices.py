@@ -5,9 +5,11 @@ physics is a long chain of small ops, which XLA's CPU backend does not spread
 over threads. JAX can present the host as several CPU devices
 (`--xla_force_host_platform_device_count`, fixed when the CPU backend starts),
 and a program split over them runs one part per device, in parallel. On the
-2-core CPU an evaluation of the frozen Lift policy on 48 episodes ran in 48.5 s
-as one batch and in 22.2 s split over 2 devices (docs/performance.md, "The CPU's
-cores").
+2-core CPU an evaluation of the frozen Lift policy on 150 episodes ran in 173 s
+as one batch, 98 s split over 2 devices and 79 s over 4 (docs/performance.md,
+"The CPU's cores"): more parts than cores still help, since each part's while
+loop stops when its own episodes have ended. So JAX is asked for two CPU
+devices per core.
 
 What is split: the episodes of each evaluation (`loop.rollout_episodes` under
 `jax.shard_map`), each part in its own while loop, so a part stops when its own
@@ -43,8 +45,11 @@ def cores() -> int:
         return os.cpu_count() or 1
 
 
+DEVICES_PER_CORE = 2  # measured: a Lift evaluation of 150 episodes on 2 cores, 1 / 2 / 4 devices: 173 / 98 / 79 s
+
+
 def request_cpu_devices(count: int | None = None, environ=None) -> int:
-    """Ask JAX for `count` CPU devices (default: one per core), before its CPU backend starts.
+    """Ask JAX for `count` CPU devices (default: DEVICES_PER_CORE per core), before its CPU backend starts.
 
     Appends the flag to XLA_FLAGS unless the user has set it there already (their value wins)
     or JAX has started its backends (the count is then fixed; nothing changes). Returns the
@@ -57,7 +62,7 @@ def request_cpu_devices(count: int | None = None, environ=None) -> int:
         return int(given.group(1))
     if _backends_started():
         return 1
-    count = cores() if count is None else count
+    count = DEVICES_PER_CORE * cores() if count is None else count
     if count < 1:
         raise ValueError(f"CPU device count {count}: must be >= 1")
     environ["XLA_FLAGS"] = f"{flags} {FORCE_FLAG}={count}".strip()

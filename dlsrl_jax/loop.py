@@ -198,6 +198,7 @@ class Programs:
     evaluate: Any  # (state[A], hp[A], gen_params, EvalEpisodes) -> {success, length}: (A, n) each
     evaluate_base: Any  # same, frozen policy: z ~ N(0, I), no injection
     diagnose: Any = None  # (state[A], hp[A], gen_params) -> {name: (A,)}: the algorithm's diagnostics, or None
+    evaluation_parts: int = 1  # CPU devices an evaluation's episodes are split over (host_devices.py)
 
 
 # Where the interval program's progress ticks go (host side, for a progress bar): a program
@@ -465,6 +466,7 @@ def build_programs(
         evaluate=evaluate,
         evaluate_base=evaluate_base,
         diagnose=None if algo.diagnostics is None else jax.jit(jax.vmap(algo.diagnostics, in_axes=(0, 0, None))),
+        evaluation_parts=1 if devices is None else len(devices),
     )
 
 

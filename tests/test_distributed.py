@@ -7,18 +7,11 @@ the device count is fixed when JAX starts.
 
 from __future__ import annotations
 
-import json
-import os
-import pathlib
-import subprocess
-import sys
-
 import numpy as np
 import pytest
+from forced_devices import run_with_cpu_devices
 
 from dlsrl_jax import distributed
-
-HERE = pathlib.Path(__file__).parent
 
 
 def test_cluster_config_from_env_and_validation():
@@ -51,19 +44,7 @@ def test_single_device_plans_and_errors():
 
 
 def _run_sharded(case: str) -> dict:
-    # the repo root on the path too, so the subprocess imports this checkout (installed or not)
-    path = os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH", "")) if p)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu", PYTHONPATH=path)
-    proc = subprocess.run(
-        [sys.executable, str(HERE / "sharded_run.py"), case],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=1500,
-        cwd=HERE.parent,
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run_with_cpu_devices("sharded_run.py", 4, case)
 
 
 def _assert_rows_match(one: dict, many: dict, exact: bool):

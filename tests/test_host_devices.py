@@ -8,18 +8,11 @@ reports its progress.
 
 from __future__ import annotations
 
-import json
-import os
-import pathlib
-import subprocess
-import sys
-
 import jax
 import pytest
+from forced_devices import run_with_cpu_devices
 
 from dlsrl_jax import host_devices
-
-HERE = pathlib.Path(__file__).parent
 
 
 def test_request_adds_the_flag_once_and_keeps_the_users(monkeypatch):
@@ -49,18 +42,7 @@ def test_evaluation_devices_in_a_one_device_process():
 
 @pytest.fixture(scope="module")
 def split_run() -> dict:
-    path = os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH", "")) if p)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=3", JAX_PLATFORMS="cpu", PYTHONPATH=path)
-    proc = subprocess.run(
-        [sys.executable, str(HERE / "split_eval_run.py")],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=900,
-        cwd=HERE.parent,
-    )
-    assert proc.returncode == 0, proc.stderr[-4000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    return run_with_cpu_devices("split_eval_run.py", 3, timeout=900)
 
 
 @pytest.mark.parametrize("episodes", ["shared", "per_agent"])

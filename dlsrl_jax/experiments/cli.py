@@ -266,7 +266,7 @@ def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
 def main(argv: list[str] | None = None, loaders: runner.Loaders | None = None) -> int:
     started = time.time()
     argv = list(sys.argv[1:] if argv is None else argv)
-    host_devices.request_cpu_devices()  # one CPU device per core, for the evaluations (--eval-devices)
+    host_devices.request_cpu_devices()  # two CPU devices per core, for the evaluations (--eval-devices)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
