@@ -27,7 +27,10 @@ def make(name: str, **overrides):
 
     Overrides: `reward` ("sparse" | "dense"), `physics` (an
     envs.scene.PhysicsOptions) or any PhysicsOptions field directly
-    (`cone`, `impratio`, `iterations`, `ls_iterations`).
+    (`cone`, `impratio`, `iterations`, `ls_iterations`), `engine` ("mjx", the
+    default, or "mujoco": MuJoCo's C engine on the host, for the CPU; see
+    envs/mujoco_engine.py) and, with engine="mujoco", `threads` (host threads,
+    default one per core).
     """
     import dataclasses
 
@@ -35,7 +38,7 @@ def make(name: str, **overrides):
 
     cls = _named(task(name).env_class)
     phys_fields = {f.name for f in dataclasses.fields(scene.PhysicsOptions)}
-    allowed = {"reward", "physics"} | phys_fields
+    allowed = {"reward", "physics", "engine", "threads"} | phys_fields
     unknown = sorted(set(overrides) - allowed)
     if unknown:
         raise ValueError(f"unknown override(s) {unknown} for {name}; allowed: {sorted(allowed)}")

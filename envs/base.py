@@ -17,6 +17,13 @@ The resulting targets are kept in `State.info` and held during the substeps.
 The observation and the success predicates read the pose of the hand and of
 the object from `qpos` (exact at the current state), not from the frames of
 the last forward pass (one substep old).
+
+Physics engines (`engine`): "mjx" (MuJoCo MJX, the default and the engine of
+every committed result; `MjxPhysics` below) or "mujoco" (MuJoCo's C engine on
+the host, called from the compiled program by a callback, for the CPU:
+envs/mujoco_engine.py). Both step the same MJCF model under the same OSC law;
+the tasks read the state only through `qpos`, `qvel` and `pads_touching`, so
+their observations, predicates and rewards are the same functions on both.
 """
 
 from __future__ import annotations
@@ -53,6 +60,57 @@ from envs import scene  # noqa: E402
 
 MAX_DPOS = 0.05  # m per control step
 MAX_DROT = 0.5  # rad per control step
+ENGINES = ("mjx", "mujoco")  # physics engines (HandTaskEnv's `engine`)
+
+
+class MjxPhysics:
+    """The physics of a HandTaskEnv on MJX: pipeline_state is an mjx.Data."""
+
+    name = "mjx"
+
+    def init(self, env, qpos, ctrl, info):
+        """The reset state: make_data at qpos and ctrl, kinematics only.
+
+        The observation and the success predicate read qpos; the first step runs the full
+        physics pipeline. Much cheaper to compile and run than mjx.forward.
+        """
+        sys = env._model(info)
+        d = mjx.make_data(sys, impl="jax").replace(qpos=qpos, ctrl=ctrl)
+        return mjx.kinematics(sys, d)
+
+    def advance(self, env, d, info, target_pos, target_quat, fingers):
+        """One control step: SUBSTEPS mjx.step with the OSC law recomputed at each."""
+        sys = env._model(info)
+
+        def substep(_, x):
+            hand = env.osc_forces(x.qpos, x.qvel, target_pos, target_quat)
+            return mjx.step(sys, x.replace(ctrl=jnp.concatenate([hand, fingers])))
+
+        return jax.lax.fori_loop(0, scene.SUBSTEPS, substep, d)
+
+    def pads_touching(self, env, d, geom_ids) -> jax.Array:
+        """(2,) bool: does each finger pad touch any geom in `geom_ids`? (MJX's contacts)."""
+        c = d._impl.contact
+        g1, g2 = c.geom[:, 0], c.geom[:, 1]
+        near = c.dist < 1e-3
+        obj = jnp.isin(g1, jnp.asarray(geom_ids)) | jnp.isin(g2, jnp.asarray(geom_ids))
+        out = []
+        for pad in env._pad_geoms:
+            out.append(jnp.any(near & obj & ((g1 == pad) | (g2 == pad))))
+        return jnp.stack(out)
+
+
+def make_physics(env, engine: str, threads: int | None):
+    """The physics engine object of `env` (MjxPhysics or mujoco_engine.MujocoPhysics)."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown physics engine {engine!r}; allowed: {', '.join(ENGINES)}")
+    if engine == "mjx":
+        if threads is not None:
+            raise ValueError(f"threads={threads!r} is for engine='mujoco' (host threads); MJX takes none")
+        return MjxPhysics()
+    from envs import mujoco_engine
+
+    return mujoco_engine.MujocoPhysics(env, threads)
 
 
 class HandTaskEnv(Env):
@@ -75,6 +133,8 @@ class HandTaskEnv(Env):
         workspace_hi,
         reward: str = "sparse",
         physics: scene.PhysicsOptions | None = None,
+        engine: str = "mjx",
+        threads: int | None = None,
     ):
         if reward not in ("sparse", "dense"):
             raise ValueError(f"reward must be 'sparse' or 'dense', got {reward!r}")
@@ -101,6 +161,8 @@ class HandTaskEnv(Env):
         # geom ids of the finger pads (for grasp detection from contacts)
         gid = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)  # noqa: E731
         self._pad_geoms = (gid("pad_left"), gid("pad_right"))
+        self.engine = engine
+        self._physics = make_physics(self, engine, threads)
 
     # --- brax Env interface -------------------------------------------------
     @property
@@ -113,7 +175,7 @@ class HandTaskEnv(Env):
 
     @property
     def backend(self) -> str:
-        return "mjx"
+        return self.engine
 
     @property
     def max_episode_steps(self) -> int:
@@ -146,9 +208,18 @@ class HandTaskEnv(Env):
     def _dense_reward(self, d, info):
         """The staged reward (reach, grasp, lift, hover), behind reward="dense"."""
 
+    def _model_overrides(self, info) -> dict:
+        """Model fields this episode sets (name -> the whole field's array), from `info`.
+
+        Both engines apply them: MJX through `_model`, the mujoco engine on each env's MjModel
+        (the fields it supports: envs/mujoco_engine.SUPPORTED_OVERRIDES).
+        """
+        return {}
+
     def _model(self, info):
-        """The mjx.Model for this episode (tasks may randomise fields via info)."""
-        return self.sys
+        """The mjx.Model for this episode (tasks may randomise fields via `_model_overrides`)."""
+        overrides = self._model_overrides(info)
+        return self.sys.replace(**overrides) if overrides else self.sys
 
     # --- helpers --------------------------------------------------------------
     def hand_pose(self, qpos):
@@ -190,15 +261,12 @@ class HandTaskEnv(Env):
         return d.qpos[self._finger_adr]
 
     def pads_touching(self, d, geom_ids) -> jax.Array:
-        """(2,) bool: does each finger pad touch any geom in `geom_ids`?"""
-        c = d._impl.contact
-        g1, g2 = c.geom[:, 0], c.geom[:, 1]
-        near = c.dist < 1e-3
-        obj = jnp.isin(g1, jnp.asarray(geom_ids)) | jnp.isin(g2, jnp.asarray(geom_ids))
-        out = []
-        for pad in self._pad_geoms:
-            out.append(jnp.any(near & obj & ((g1 == pad) | (g2 == pad))))
-        return jnp.stack(out)
+        """(2,) bool: does each finger pad touch any geom in `geom_ids`?
+
+        A contact closer than 1 mm at the last substep's collision, read from the engine's
+        contacts (MJX's Data, or the mujoco engine's pad_contact).
+        """
+        return self._physics.pads_touching(self, d, geom_ids)
 
     def osc_forces(self, qpos, qvel, target_pos, target_quat) -> jax.Array:
         """Hand joint forces (6,) of OSC_POSE's law for the current state (one substep).
@@ -245,12 +313,7 @@ class HandTaskEnv(Env):
         qpos = qpos.at[self._finger_adr].set(jnp.array([scene.FINGER_HALF_OPEN, -scene.FINGER_HALF_OPEN]))
         qpos = qpos.at[self._obj_qadr : self._obj_qadr + 7].set(obj_qpos)
         ctrl = jnp.zeros(self.mj_model.nu).at[6:8].set(self.finger_ctrl(grip))
-        sys = self._model(info)
-        d = mjx.make_data(sys, impl="jax").replace(qpos=qpos, ctrl=ctrl)
-        # kinematics only (frames for rendering and contacts' geometry): the
-        # observation and the success predicate read qpos; the first step runs the
-        # full physics pipeline. Much cheaper to compile and run than mjx.forward.
-        d = mjx.kinematics(sys, d)
+        d = self._physics.init(self, qpos, ctrl, info)
         pos, quat, _ = self.hand_pose(qpos)
         info.update(
             steps=jnp.zeros((), jnp.int32),
@@ -273,14 +336,8 @@ class HandTaskEnv(Env):
         quat_target = rot.quat_mul(rot.axis_angle_to_quat(MAX_DROT * a[3:6]), quat)
         quat_target = quat_target / jnp.linalg.norm(quat_target)
         grip = jnp.clip(info["grip"] + scene.GRIPPER_SPEED * jnp.sign(a[6]), -1.0, 1.0)
-        sys = self._model(info)
         fingers = self.finger_ctrl(grip)
-
-        def substep(_, x):
-            hand = self.osc_forces(x.qpos, x.qvel, pos_target, quat_target)
-            return mjx.step(sys, x.replace(ctrl=jnp.concatenate([hand, fingers])))
-
-        d_new = jax.lax.fori_loop(0, scene.SUBSTEPS, substep, d)
+        d_new = self._physics.advance(self, d, info, pos_target, quat_target, fingers)
         # A simulation that went non-finite (MuJoCo's "unstable simulation") ends the episode
         # as a failure, truncated, and keeps the last finite physics state, as robomimic's
         # rollouts end an episode on robosuite's instability error; every finite step is unchanged.

@@ -188,11 +188,26 @@ class Can(HandTaskEnv):
     horizon = 300
     obs_object_size = 14
 
-    def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
+    def __init__(
+        self,
+        reward: str = "sparse",
+        physics: scene.PhysicsOptions | None = None,
+        engine: str = "mjx",
+        threads: int | None = None,
+    ):
         physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
         xml, hand_start = can_xml(physics)
         lo, hi = workspace()
-        super().__init__(xml, hand_start, workspace_lo=lo, workspace_hi=hi, reward=reward, physics=physics)
+        super().__init__(
+            xml,
+            hand_start,
+            workspace_lo=lo,
+            workspace_hi=hi,
+            reward=reward,
+            physics=physics,
+            engine=engine,
+            threads=threads,
+        )
         self._can_geom = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "can")
 
     def _spawn(self, rng):

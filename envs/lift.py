@@ -53,7 +53,13 @@ class Lift(HandTaskEnv):
     horizon = 300
     obs_object_size = 10
 
-    def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
+    def __init__(
+        self,
+        reward: str = "sparse",
+        physics: scene.PhysicsOptions | None = None,
+        engine: str = "mjx",
+        threads: int | None = None,
+    ):
         physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
         xml, hand_start = lift_xml(physics)
         super().__init__(
@@ -63,12 +69,14 @@ class Lift(HandTaskEnv):
             workspace_hi=(0.35, 0.35, TABLE_Z + 0.45),
             reward=reward,
             physics=physics,
+            engine=engine,
+            threads=threads,
         )
         self._cube_geom = mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, "cube")
 
-    def _model(self, info):
-        size = self.sys.geom_size.at[self._cube_geom].set(info["cube_half"])
-        return self.sys.replace(geom_size=size)
+    def _model_overrides(self, info):
+        """The episode's cube size (its mass stays the nominal cube's)."""
+        return {"geom_size": self.sys.geom_size.at[self._cube_geom].set(info["cube_half"])}
 
     def _spawn(self, rng):
         k_size, k_xy, k_yaw = jax.random.split(rng, 3)

@@ -97,7 +97,13 @@ class Square(HandTaskEnv):
     horizon = 400
     obs_object_size = 14
 
-    def __init__(self, reward: str = "sparse", physics: scene.PhysicsOptions | None = None):
+    def __init__(
+        self,
+        reward: str = "sparse",
+        physics: scene.PhysicsOptions | None = None,
+        engine: str = "mjx",
+        threads: int | None = None,
+    ):
         physics = scene.with_max_contacts(physics or scene.PhysicsOptions(), MAX_CONTACTS)
         xml, hand_start = square_xml(physics)
         super().__init__(
@@ -107,6 +113,8 @@ class Square(HandTaskEnv):
             workspace_hi=(0.4, 0.4, TABLE_Z + 0.45),
             reward=reward,
             physics=physics,
+            engine=engine,
+            threads=threads,
         )
         gid = lambda n: mujoco.mj_name2id(self.mj_model, mujoco.mjtObj.mjOBJ_GEOM, n)
         self._nut_geoms = [gid(n) for n in ("nut_ypos", "nut_yneg", "nut_xpos", "nut_xneg", "nut_handle")]
