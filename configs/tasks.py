@@ -45,6 +45,10 @@ class Task:
 CHUNK_HORIZON = 4
 # The training envs of DLSRL's runs.
 PUBLISHED_NUM_ENVS = 50
+# The physics engines the envs step with (envs.make's `engine`, train.py's --physics): MuJoCo MJX
+# (the default, the engine of every committed result) or MuJoCo's C engine on the host CPU
+# (envs/mujoco_engine.py).
+PHYSICS_ENGINES = ("mjx", "mujoco")
 # DLSRL's online chunk transitions (`learn(total_timesteps=400000)`), the budget its adapter
 # warm-up and ramp are counted in.
 PUBLISHED_ONLINE_TRANSITIONS = 400_000

@@ -316,6 +316,17 @@ class TrainConfig:
         "'float32', or 'bfloat16' (bf16 operands, float32 results; params, layer norms, softmax and outputs "
         "stay float32; DPPO's value MLP stays float32)",
     )
+    # Static: which engine steps the envs' physics (envs.make's `engine`; docs/envs.md "The mujoco engine").
+    physics: str = setting(
+        "mjx",
+        choices=tasks_lib.PHYSICS_ENGINES,
+        cli_choices=True,
+        choice_error="unknown physics engine {value!r}; allowed: {allowed}",
+        help="physics engine of the envs: 'mjx' (MuJoCo MJX, any backend; the engine of every committed "
+        "result) or 'mujoco' (MuJoCo's C engine on the host, called from the compiled program; for the CPU, "
+        "where it is many times faster than MJX; same models, agreeing with MJX to float precision until "
+        "contacts make trajectories drift apart)",
+    )
     # ---- the sweepable float hyperparameters (FLOAT_HPARAMS, in this order); paper / DSRL values ----
     lambda_inj: float = _float(
         0.03,

@@ -107,6 +107,7 @@ IDENTITY_OMITTED_AT_DEFAULT = {
     "td_regulariser": "soft",
     "inj_ramp_updates": 0.0,
     "dppo_microbatch": 0,
+    "physics": "mjx",
     **config_lib.LEGACY_VALUES,
 }
 
@@ -210,6 +211,17 @@ def run_setup(
     return agents, hp, programs, episodes
 
 
+def check_engine(cfg: TrainConfig, env) -> None:
+    """ValueError where the env steps with another physics engine than cfg.physics asks for
+    (an env without an `engine`, such as the tests' toy task, has no physics to check)."""
+    engine = getattr(env, "engine", cfg.physics)
+    if engine != cfg.physics:
+        raise ValueError(
+            f"the config asks for physics={cfg.physics!r} but the env steps with {engine!r}; "
+            f"build it with envs.make({cfg.env!r}, engine={cfg.physics!r})"
+        )
+
+
 def run_training(
     cfg: TrainConfig,
     env,
@@ -244,6 +256,7 @@ def run_training(
     stop: Ctrl-C handling (dlsrl_jax/interrupt.py): the run raises RunInterrupted
     at the first safe point after one; None: Python's own KeyboardInterrupt.
     """
+    check_engine(cfg, env)
     out_dir, stop = pathlib.Path(out_dir), stop or interrupt.NeverStops()
     stop.check(None)  # a Ctrl-C while the env and policy loaded: nothing written yet
     shown = progress_lib.RunProgress(progress, on_interval)

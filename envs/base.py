@@ -53,6 +53,7 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from brax.envs.base import Env, State  # noqa: E402
+from configs.tasks import PHYSICS_ENGINES  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
 from envs import rotations as rot  # noqa: E402
@@ -60,7 +61,7 @@ from envs import scene  # noqa: E402
 
 MAX_DPOS = 0.05  # m per control step
 MAX_DROT = 0.5  # rad per control step
-ENGINES = ("mjx", "mujoco")  # physics engines (HandTaskEnv's `engine`)
+ENGINES = PHYSICS_ENGINES  # HandTaskEnv's `engine` (configs/tasks.py)
 
 
 class MjxPhysics:

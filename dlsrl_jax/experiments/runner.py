@@ -164,7 +164,7 @@ def _execute_locked(run: PlannedRun, loaders: Loaders, progress: Progress, deadl
     progress.start(run)
     result = driver.run_training(
         cfg,
-        loaders.env(run.env),
+        loaders.env(run.env) if cfg.physics == "mjx" else loaders.env(run.env, engine=cfg.physics),
         loaders.policy(cfg),
         run.directory,
         progress=False,
