@@ -288,7 +288,7 @@ def _train(cfg: config_lib.TrainConfig, out: pathlib.Path, args: argparse.Namesp
     say(f"loaded the frozen {cfg.generator} base policy; building the {cfg.env} model ...")
     import envs
 
-    env = envs.make(cfg.env, engine=cfg.physics)
+    env = envs.make(cfg.env) if cfg.physics == "mjx" else envs.make(cfg.env, engine=cfg.physics)
     num_agents = len(driver.enumerate_agents(cfg, pathlib.Path(out)))
     placement = distributed.plan_placement(num_agents, cfg.num_envs, devices=args.devices or None, layout=args.shard)
     return driver.run_training(cfg, env, policy, out, progress=not args.no_progress, placement=placement, stop=stop)

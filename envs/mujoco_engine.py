@@ -77,10 +77,12 @@ def default_threads() -> int:
 
 
 # --- the OSC law in numpy (a port of HandTaskEnv.hand_pose / osc_forces, batched) ------------
+# Written with elementwise arithmetic only (no einsum, no cross): each env's numbers then do not
+# depend on how many envs share the array, so a thread's slice gives what the whole batch gives.
 def _quat_mul(a, b):
-    """Hamilton product of wxyz quaternions, (..., 4)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    """Hamilton product of wxyz quaternions (n, 4)."""
+    aw, ax, ay, az = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bw, bx, by, bz = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
     return np.stack(
         [
             aw * bw - ax * bx - ay * by - az * bz,
@@ -88,39 +90,42 @@ def _quat_mul(a, b):
             aw * by - ax * bz + ay * bw + az * bx,
             aw * bz + ax * by - ay * bx + az * bw,
         ],
-        axis=-1,
+        axis=1,
     )
 
 
-def _rotate(q, v):
-    """v (3,) or (..., 3) rotated by the wxyz quaternions q (..., 4): v + 2 w (u x v) + 2 u x (u x v)."""
-    w, u = q[..., :1], q[..., 1:]
-    t = 2.0 * np.cross(u, np.broadcast_to(v, u.shape))
-    return v + w * t + np.cross(u, t)
+def _quat_axis(q, i: int):
+    """Column i of the rotation matrix of wxyz quaternions q (n, 4): the rotated unit vector e_i."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    cols = (
+        (1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)),
+        (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)),
+        (2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)),
+    )
+    return np.stack(cols[i], axis=1)
 
 
 def hand_pose_np(hand_q, base_pos0, hand_q0):
-    """(eef position (B, 3), eef wxyz quaternion (B, 4), hinge world axes (B, 3, 3) as columns).
+    """(eef position (n, 3), eef wxyz quaternion (n, 4), hinge world axes (n, 3, 3) as columns).
 
-    The same chain as HandTaskEnv.hand_pose: q0 * Rx(a) * Ry(b) * Rz(c), hand_q (B, 6) the
+    The same chain as HandTaskEnv.hand_pose: q0 * Rx(a) * Ry(b) * Rz(c), hand_q (n, 6) the
     hand joints' positions (three slides, three hinges).
     """
+    n = hand_q.shape[0]
     pos = base_pos0 + hand_q[:, :3]
-    quat = np.broadcast_to(hand_q0, (hand_q.shape[0], 4))
+    quat = np.repeat(hand_q0[None], n, axis=0)
     axes = []
     for i in range(3):
-        unit = np.zeros(3)
-        unit[i] = 1.0
-        axes.append(_rotate(quat, unit))
+        axes.append(_quat_axis(quat, i))
         half = 0.5 * hand_q[:, 3 + i]
-        step = np.zeros((hand_q.shape[0], 4))
-        step[:, 0], step[:, 1 + i] = np.cos(half), np.sin(half)
-        quat = _quat_mul(quat, step)
-    return pos, quat, np.stack(axes, axis=-1)
+        turn = np.zeros((n, 4))
+        turn[:, 0], turn[:, 1 + i] = np.cos(half), np.sin(half)
+        quat = _quat_mul(quat, turn)
+    return pos, quat, np.stack(axes, axis=2)
 
 
 def osc_forces_np(hand_q, hand_dq, target_pos, target_quat, consts) -> np.ndarray:
-    """Hand joint forces (B, 6) of OSC_POSE's law, as HandTaskEnv.osc_forces (see there for the law).
+    """Hand joint forces (n, 6) of OSC_POSE's law, as HandTaskEnv.osc_forces (see there for the law).
 
     consts: dict of base_pos0 (3,), hand_q0 (4,), mass, inertia, kp, kd.
     """
@@ -129,8 +134,10 @@ def osc_forces_np(hand_q, hand_dq, target_pos, target_quat, consts) -> np.ndarra
     err_q = _quat_mul(target_quat, quat * np.array([1.0, -1.0, -1.0, -1.0]))
     e_rot = np.where(err_q[:, :1] < 0, -1.0, 1.0) * err_q[:, 1:]
     force = consts["mass"] * (kp * (target_pos - pos) - kd * hand_dq[:, :3])
-    omega = np.einsum("bij,bj->bi", axes, hand_dq[:, 3:])
-    torque = np.einsum("bji,bj->bi", axes, consts["inertia"] * (kp * e_rot - kd * omega))
+    w = hand_dq[:, 3:]
+    omega = axes[:, :, 0] * w[:, :1] + axes[:, :, 1] * w[:, 1:2] + axes[:, :, 2] * w[:, 2:]
+    v = consts["inertia"] * (kp * e_rot - kd * omega)
+    torque = axes[:, 0, :] * v[:, :1] + axes[:, 1, :] * v[:, 1:2] + axes[:, 2, :] * v[:, 2:]
     return np.concatenate([force, torque], axis=1)
 
 
@@ -200,47 +207,54 @@ class HostPool:
             f.result()
 
     def step(self, qpos, qvel, act, warm, time, target_pos, target_quat, fingers, overrides):
-        """One control step of n envs (inputs (n, ...) float arrays); the new state, ctrl and pad contacts."""
+        """One control step of n envs (inputs (n, ...) float arrays); the new state, ctrl and pad contacts.
+
+        Each thread runs a contiguous slice of the envs through all the substeps (one hand-off
+        per thread and control step, the OSC law vectorised over its slice).
+        """
         n = qpos.shape[0]
+        out = self._outputs(n)
         with self._lock:
             self._grow(n)
-            slots = self.slots[:n]
-            for i, s in enumerate(slots):
-                s.load(qpos[i], qvel[i], act[i], warm[i], time[i], {k: v[i] for k, v in overrides.items()})
-            for _ in range(scene.SUBSTEPS):
-                self._substep(slots, target_pos, target_quat, fingers)
-            return self._collect(slots)
+
+            def run(lo, hi):
+                slots = self.slots[lo:hi]
+                for i, s in zip(range(lo, hi), slots):
+                    s.load(qpos[i], qvel[i], act[i], warm[i], time[i], {k: v[i] for k, v in overrides.items()})
+                for _ in range(scene.SUBSTEPS):
+                    self._substep(slots, target_pos[lo:hi], target_quat[lo:hi], fingers[lo:hi])
+                self._collect(slots, {k: v[lo:hi] for k, v in out.items()})
+
+            self._map(run, n)
+        return out
+
+    def _outputs(self, n: int) -> dict:
+        """Empty output arrays of n envs (float32 state, bool pad contacts)."""
+        m = self.model
+        shapes = dict(qpos=(m.nq,), qvel=(m.nv,), act=(m.na,), qacc_warmstart=(m.nv,), ctrl=(m.nu,), time=())
+        out = {k: np.empty((n,) + v, np.float32) for k, v in shapes.items()}
+        out["pad_contact"] = np.zeros((n, 2, m.ngeom), bool)
+        return out
 
     def _substep(self, slots, target_pos, target_quat, fingers) -> None:
-        """The OSC law for every env at once, then mj_step per env on the threads."""
+        """The OSC law for the slice's envs at once, then mj_step per env."""
         q = np.stack([s.qpos for s in slots])
         dq = np.stack([s.qvel for s in slots])
         hand = osc_forces_np(q[:, self.hand_qadr], dq[:, self.hand_vadr], target_pos, target_quat, self.consts)
         ctrl = np.concatenate([hand, fingers], axis=1)
+        for s, c in zip(slots, ctrl):
+            s.ctrl[:] = c
+            mujoco.mj_step(s.model, s.data)
 
-        def run(lo, hi):
-            for i in range(lo, hi):
-                slots[i].ctrl[:] = ctrl[i]
-                mujoco.mj_step(slots[i].model, slots[i].data)
-
-        self._map(run, len(slots))
-
-    def _collect(self, slots):
-        """The batch's new state (float32; NaN qpos/qvel where unstable) and pad contacts."""
-        d0 = slots[0].data
-        out = {
-            "qpos": np.stack([s.data.qpos for s in slots]),
-            "qvel": np.stack([s.data.qvel for s in slots]),
-            "act": np.stack([s.data.act for s in slots]).reshape(len(slots), d0.act.shape[0]),
-            "qacc_warmstart": np.stack([s.data.qacc_warmstart for s in slots]),
-            "ctrl": np.stack([s.data.ctrl for s in slots]),
-            "time": np.array([s.data.time for s in slots]),
-        }
-        bad = np.array([s.unstable() for s in slots])
-        out["qpos"][bad], out["qvel"][bad] = np.nan, np.nan
-        out = {k: v.astype(np.float32) for k, v in out.items()}
-        out["pad_contact"] = np.stack([self._pad_contact(s) for s in slots])
-        return out
+    def _collect(self, slots, out: dict) -> None:
+        """Write the slice's new state (float32; NaN qpos/qvel where unstable) and pad contacts into out."""
+        for i, s in enumerate(slots):
+            d = s.data
+            out["qpos"][i], out["qvel"][i], out["act"][i] = d.qpos, d.qvel, d.act
+            out["qacc_warmstart"][i], out["ctrl"][i], out["time"][i] = d.qacc_warmstart, d.ctrl, d.time
+            if s.unstable():
+                out["qpos"][i], out["qvel"][i] = np.nan, np.nan
+            out["pad_contact"][i] = self._pad_contact(s)
 
     def _pad_contact(self, slot: _Slot) -> np.ndarray:
         """(2, ngeom) bool: which geoms each pad had a contact closer than NEAR_CONTACT with."""
