@@ -53,9 +53,9 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from brax.envs.base import Env, State  # noqa: E402
-from configs.tasks import PHYSICS_ENGINES  # noqa: E402
 from mujoco import mjx  # noqa: E402
 
+from configs.tasks import PHYSICS_ENGINES  # noqa: E402
 from envs import rotations as rot  # noqa: E402
 from envs import scene  # noqa: E402
 
