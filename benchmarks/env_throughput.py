@@ -8,6 +8,10 @@ For each task and batch size, in the same process:
 and once per task, classic MuJoCo `mj_step` on one CPU core (SUBSTEPS
 mj_step per control step, ctrl held).
 
+--physics=mujoco times the env on the mujoco engine (MuJoCo's C engine by a host
+callback, envs/mujoco_engine.py; --threads host threads) instead; raw mjx is
+then not measured.
+
 CPU:  python benchmarks/env_throughput.py --batch-sizes=16,64,256
 GPU:  XLA_FLAGS=--xla_gpu_triton_gemm_any=true \
         python benchmarks/env_throughput.py --batch-sizes=1024,4096,16384 --steps=100
@@ -37,14 +41,14 @@ def _bench(fn, *args, repeats: int):
     return best
 
 
-def measure(env_name: str, batch: int, steps: int, repeats: int, physics: dict):
+def measure(env_name: str, batch: int, steps: int, repeats: int, physics: dict, engine: dict | None = None):
     import jax
     from mujoco import mjx
 
     import envs
     from envs import scene
 
-    env = envs.make(env_name, **physics)
+    env = envs.make(env_name, **physics, **(engine or {}))
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
     states = jax.jit(jax.vmap(env.reset))(keys)
 
@@ -62,6 +66,8 @@ def measure(env_name: str, batch: int, steps: int, repeats: int, physics: dict):
     f_env = jax.jit(jax.vmap(env_roll))
     f_raw = jax.jit(jax.vmap(raw_roll))
     t_env = _bench(f_env, states, keys, repeats=repeats)
+    if env.engine != "mjx":
+        return batch * steps / t_env, float("nan")
     t_raw = _bench(f_raw, states.pipeline_state, repeats=repeats)
     return batch * steps / t_env, batch * steps / t_raw
 
@@ -106,6 +112,13 @@ def main(argv=None) -> None:
         choices=("elliptic", "pyramidal"),
         help="override the friction cone (default: the env's)",
     )
+    p.add_argument(
+        "--physics",
+        default="mjx",
+        choices=envs.ENGINES,
+        help="physics engine of the env: mjx (default) or mujoco (MuJoCo's C engine on the host, for the CPU)",
+    )
+    p.add_argument("--threads", type=int, default=None, help="host threads of --physics=mujoco (default: one per core)")
     p.add_argument("--out", default=None, help="optional JSON file for the results")
     a = p.parse_args(argv)
     names = [n for n in a.envs.split(",") if n]
@@ -121,6 +134,9 @@ def main(argv=None) -> None:
     if not 1 <= a.steps <= 2000 or not 1 <= a.repeats <= 20 or a.classic_steps < 0:
         p.error("--steps in 1..2000, --repeats in 1..20, --classic-steps >= 0")
     physics = {"cone": a.cone} if a.cone else {}
+    if a.threads is not None and (a.physics != "mujoco" or a.threads < 1):
+        p.error("--threads is a whole number >= 1, and only for --physics=mujoco")
+    engine = {"engine": a.physics} if a.threads is None else {"engine": a.physics, "threads": a.threads}
 
     import jax
 
@@ -128,14 +144,14 @@ def main(argv=None) -> None:
     machine = f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
     print(
         f"# device: {dev.platform} {getattr(dev, 'device_kind', '')}; host: {machine}; "
-        f"jax {jax.__version__}; physics overrides: {physics or 'none'}"
+        f"jax {jax.__version__}; physics overrides: {physics or 'none'}; engine: {engine}"
     )
     print(f"{'env':<11} {'batch':>6} {'env steps/s':>12} {'raw mjx':>12} {'overhead':>9} {'classic 1 core':>15}")
     results = []
     for name in names:
         cl = classic(name, a.classic_steps, physics) if a.classic_steps else float("nan")
         for b in batches:
-            env_rate, raw_rate = measure(name, b, a.steps, a.repeats, physics)
+            env_rate, raw_rate = measure(name, b, a.steps, a.repeats, physics, engine)
             row = dict(
                 env=name,
                 batch=b,
@@ -144,6 +160,8 @@ def main(argv=None) -> None:
                 overhead=1.0 - env_rate / raw_rate,
                 classic_steps_per_s=cl,
                 device=f"{dev.platform} {getattr(dev, 'device_kind', '')}",
+                physics=a.physics,
+                threads=a.threads,
             )
             results.append(row)
             print(

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib
 
-from configs.tasks import ENV_NAMES, task
+from configs.tasks import ENV_NAMES, PHYSICS_ENGINES, task
 
 
 def _named(path: str):
@@ -19,7 +19,9 @@ def _named(path: str):
     return getattr(importlib.import_module(module), attribute)
 
 
-__all__ = ["ENV_NAMES", "expert", "make"]
+ENGINES = PHYSICS_ENGINES  # the physics engines of `make(..., engine=...)`
+
+__all__ = ["ENGINES", "ENV_NAMES", "expert", "make"]
 
 
 def make(name: str, **overrides):
