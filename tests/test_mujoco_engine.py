@@ -85,8 +85,14 @@ def test_train_flag_and_the_driver_check():
     env = envs.make("lift_mjx")
     with pytest.raises(ValueError, match="engine='mujoco'"):
         driver.check_engine(config_lib.resolve("lift_mjx", preset="cpu", physics="mujoco"), env)
-    # committed runs (mjx) keep their identity: the default is left out of it
-    assert "physics" not in driver.config_identity(config_lib.resolve("lift_mjx", preset="cpu"))
+    # committed runs (mjx) keep their identity: the default is left out of it; a mujoco run's
+    # identity names its engine, so neither engine's run folder resumes as the other's
+    mjx_cfg = config_lib.resolve("lift_mjx", preset="cpu")
+    mujoco_cfg = config_lib.resolve("lift_mjx", preset="cpu", physics="mujoco")
+    assert "physics" not in driver.config_identity(mjx_cfg)
+    assert driver.config_identity(mujoco_cfg)["physics"] == "mujoco"
+    assert not driver.identity_matches(driver.config_identity(mujoco_cfg), mjx_cfg)
+    assert not driver.identity_matches(driver.config_identity(mjx_cfg), mujoco_cfg)
 
 
 def test_random_actions_agree_with_mjx(lift):
