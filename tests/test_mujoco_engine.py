@@ -27,11 +27,12 @@ EXPERT_STEPS, EXPERT_TOL = 30, 3e-3
 
 @pytest.fixture(scope="module")
 def lift():
-    """Lift on both engines, B seeded resets, jitted vmapped steps (one MJX compilation)."""
+    """Lift on both engines, B seeded resets, jitted vmapped steps (one MJX compilation, the program
+    of tests/test_envs.py's batch of 3, so a run of both compiles it once through the cache)."""
     keys = jax.random.split(jax.random.PRNGKey(0), B)
     out = {}
     for engine in ("mjx", "mujoco"):
-        env = envs.make("lift_mjx", engine=engine, reward="dense")
+        env = envs.make("lift_mjx", engine=engine)
         out[engine] = (env, jax.jit(jax.vmap(env.reset))(keys), jax.jit(jax.vmap(env.step)))
     return out
 
@@ -112,9 +113,11 @@ def test_expert_grasp_and_lift_agree_with_mjx(lift):
     success = _stack(states, lambda s: s.metrics["success"])
     assert success[-1].all()  # every episode lifted the cube within 30 steps (they take 27-28)
     np.testing.assert_array_equal(success, _stack(replay, lambda s: s.metrics["success"]))
-    # the grasp (pads_touching, from each engine's own contacts) reads the same: dense rewards agree
-    reward = lambda s: s.reward  # noqa: E731
-    np.testing.assert_allclose(_stack(states, reward), _stack(replay, reward), atol=1e-2)
+    # the grasp (pads_touching, from each engine's own contacts) reads the same
+    grasped = {e: jax.jit(jax.vmap(lift[e][0].grasped)) for e in lift}
+    ours = _stack(states, lambda s: grasped["mujoco"](s.pipeline_state))
+    theirs = _stack(replay, lambda s: grasped["mjx"](s.pipeline_state))
+    np.testing.assert_array_equal(ours, theirs)
 
 
 @pytest.mark.parametrize("name, steps", [("lift_mjx", 40), ("can_mjx", 170), ("square_mjx", 140)])
