@@ -5,8 +5,8 @@ Agreement is checked on Lift (3 envs): 20 control steps of a fixed random action
 bound 2e-5) and the first 30 steps of the clean expert's actions (reach, grasp, lift: the
 contacts of the grasp make the engines drift apart, measured 5e-4, bound 3e-3; over 60 steps
 the difference grows to about 4 mm, so the horizon stops at 30), with the same success and
-grasp flags at every step. One compiled MJX step serves both (on a loaded 2-core CPU its
-compilation alone took 90-150 s; about 40 s with the machine less loaded). The success predicates are checked on the mujoco engine's own expert episodes of every
+grasp flags at every step. One compiled MJX step serves both (the whole file ran in 72 s on
+the 2-core CPU less loaded; beside another job the MJX compilation alone took 90-150 s). The success predicates are checked on the mujoco engine's own expert episodes of every
 task against MJX's predicate on the same qpos. Batches are tiny; the mujoco engine's programs
 compile in seconds.
 """
