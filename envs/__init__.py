@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import importlib
 
-from configs.tasks import ENV_NAMES, task
+from configs.tasks import ENV_NAMES, PHYSICS_ENGINES, task
 
 
 def _named(path: str):
@@ -19,7 +19,9 @@ def _named(path: str):
     return getattr(importlib.import_module(module), attribute)
 
 
-__all__ = ["ENV_NAMES", "expert", "make"]
+ENGINES = PHYSICS_ENGINES  # the physics engines of `make(..., engine=...)`
+
+__all__ = ["ENGINES", "ENV_NAMES", "expert", "make"]
 
 
 def make(name: str, **overrides):
@@ -27,7 +29,10 @@ def make(name: str, **overrides):
 
     Overrides: `reward` ("sparse" | "dense"), `physics` (an
     envs.scene.PhysicsOptions) or any PhysicsOptions field directly
-    (`cone`, `impratio`, `iterations`, `ls_iterations`).
+    (`cone`, `impratio`, `iterations`, `ls_iterations`), `engine` ("mjx", the
+    default, or "mujoco": MuJoCo's C engine on the host, for the CPU; see
+    envs/mujoco_engine.py) and, with engine="mujoco", `threads` (host threads,
+    default one per core).
     """
     import dataclasses
 
@@ -35,7 +40,7 @@ def make(name: str, **overrides):
 
     cls = _named(task(name).env_class)
     phys_fields = {f.name for f in dataclasses.fields(scene.PhysicsOptions)}
-    allowed = {"reward", "physics"} | phys_fields
+    allowed = {"reward", "physics", "engine", "threads"} | phys_fields
     unknown = sorted(set(overrides) - allowed)
     if unknown:
         raise ValueError(f"unknown override(s) {unknown} for {name}; allowed: {sorted(allowed)}")
