@@ -313,9 +313,6 @@ def main(argv: list[str] | None = None) -> int:
     stopped by Ctrl-C (dlsrl_jax/interrupt.py), with the command that continues the run.
     """
     argv = sys.argv[1:] if argv is None else list(argv)
-    from dlsrl_jax import host_devices
-
-    host_devices.request_cpu_devices()  # two CPU devices per core, for the evaluations (--eval-devices)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
@@ -353,4 +350,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from dlsrl_jax import host_devices
+
+    # two CPU devices per core, for the evaluations (--eval-devices); only for the command, not
+    # for in-process calls of main (tests, notebooks), whose JAX may not have started yet
+    host_devices.request_cpu_devices()
     sys.exit(main())

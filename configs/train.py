@@ -421,7 +421,6 @@ class TrainConfig:
         0,
         range=(0, 1024),
         group="evaluation",
-        legacy=1,
         help="CPU devices each evaluation's episodes are split over, the parts run in parallel "
         "(dlsrl_jax/host_devices.py): 0 every CPU device (train.py starts JAX with two per core), 1 "
         "one batch (the layout of the earlier committed results; per-episode outcomes depend on "

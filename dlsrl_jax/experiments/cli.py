@@ -27,8 +27,8 @@ import time
 
 from configs import experiments as exp_cfg
 from configs import tasks as tasks_lib
-from dlsrl_jax import host_devices, run_folder
 from dlsrl_jax import io as io_lib
+from dlsrl_jax import run_folder
 from dlsrl_jax.compile_cache import DEFAULT_COMPILE_CACHE, use_compile_cache
 from dlsrl_jax.experiments import lock as lock_lib
 from dlsrl_jax.experiments import plan as plan_lib
@@ -266,7 +266,6 @@ def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
 def main(argv: list[str] | None = None, loaders: runner.Loaders | None = None) -> int:
     started = time.time()
     argv = list(sys.argv[1:] if argv is None else argv)
-    host_devices.request_cpu_devices()  # two CPU devices per core, for the evaluations (--eval-devices)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
