@@ -70,15 +70,16 @@ def time_layouts(env_name: str, generator_kind: str, n: int, counts: list[int]) 
         if devices is None:
             fn, place = jax.jit(evaluate_any), lambda tree: tree
         else:
-            split, place = host_devices.split_episodes(evaluate_any, devices)
+            split, place, _ = host_devices.split_episodes(evaluate_any, devices)
             fn = jax.jit(split)
         args = place((np.zeros(()), np.zeros(()), policy.params, np.asarray(True), episodes))
         t = time.perf_counter()
         jax.block_until_ready(fn(*args))
         first = time.perf_counter() - t
         cpu, t = _cpu_seconds(), time.perf_counter()
-        out = jax.device_get(fn(*args))
+        out = jax.device_get(fn(*args))  # padded to a multiple of `count`: the extra are copies
         run = time.perf_counter() - t
+        out = {k: np.asarray(v)[:, :n] for k, v in out.items()}
         row = dict(
             devices=count,
             first_s=round(first, 1),

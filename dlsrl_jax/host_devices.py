@@ -103,9 +103,11 @@ def split_episodes(evaluate_any, devices: list):
     """evaluate_any(states, hp, gen_params, base, episodes) -> {name: (agents, n)}, with each
     agent's n episodes split into len(devices) equal parts, one per device (jit it).
 
-    The episodes are padded to a multiple of the device count with copies of the last one
-    (their results are dropped). Everything else is replicated. Each part runs its own while
-    loop (no collective inside), so a part whose episodes have ended stops.
+    The episodes are padded to a multiple of the device count with copies of the last one;
+    `split` returns the padded results, still split over the devices, and `trim` brings them to
+    the host without the padding (slicing them inside the program would gather the parts with
+    a collective). Everything else is replicated. Each part runs its own while loop (no
+    collective inside), so a part whose episodes have ended stops.
     """
     mesh = jax.sharding.Mesh(np.array(devices), (EPISODE_AXIS,))
     parts = len(devices)
@@ -130,11 +132,15 @@ def split_episodes(evaluate_any, devices: list):
             out_specs=spec(None, EPISODE_AXIS),
             check_vma=False,
         )
-        out = run(states, hp, gen_params, base, jax.tree.map(pad, episodes))
-        return jax.tree.map(lambda x: x[:, :n], out)
+        return run(states, hp, gen_params, base, jax.tree.map(pad, episodes))
 
     def place(tree):
         """`tree` replicated on the devices (the programs' other arguments live on one device)."""
         return jax.device_put(tree, jax.sharding.NamedSharding(mesh, spec()))
 
-    return split, place
+    def trim(out, episodes):
+        """The results of `split` on the host, the padding episodes dropped: {name: (agents, n)}."""
+        n = episodes.reset_keys.shape[-2]
+        return jax.tree.map(lambda x: np.asarray(x)[:, :n], jax.device_get(out))
+
+    return split, place, trim

@@ -386,18 +386,18 @@ def _evaluation_programs(env, algo, horizon: int, progress: bool = False, device
         return jax.vmap(lambda s, h: evaluate_one(s, h, gen_params, base, episodes))(states, hp)
 
     if devices is None:
-        evaluate_jit, place = jax.jit(evaluate_any), lambda tree: tree
+        evaluate_jit, place, trim = jax.jit(evaluate_any), lambda tree: tree, lambda out, episodes: out
     else:
-        split, place = host_devices.split_episodes(evaluate_any, devices)
+        split, place, trim = host_devices.split_episodes(evaluate_any, devices)
         evaluate_jit = jax.jit(split)
 
     def evaluate(states, hp, gen_params, episodes: episodes_lib.EvalEpisodes):
         """The agents' own policies (the frozen one for algo=base) on `episodes`."""
-        return evaluate_jit(*place((states, hp, gen_params, jnp.asarray(not algo.learns), episodes)))
+        return trim(evaluate_jit(*place((states, hp, gen_params, jnp.asarray(not algo.learns), episodes))), episodes)
 
     def evaluate_base(states, hp, gen_params, episodes: episodes_lib.EvalEpisodes):
         """The frozen base policy, on the same episodes (same compiled program)."""
-        return evaluate_jit(*place((states, hp, gen_params, jnp.asarray(True), episodes)))
+        return trim(evaluate_jit(*place((states, hp, gen_params, jnp.asarray(True), episodes))), episodes)
 
     evaluate._cache_size = evaluate_jit._cache_size  # the compile counter the tests read
     evaluate_base._cache_size = evaluate_jit._cache_size
