@@ -24,6 +24,7 @@ import time
 sys.path.insert(0, ".")  # run from the repository root
 
 from dlsrl_jax import host_devices  # noqa: E402  (imports no backend)
+from dlsrl_jax import io as io_lib  # noqa: E402
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -105,8 +106,7 @@ def main(argv=None) -> dict:
         layouts=rows,
     )
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(result, indent=1) + "\n")
+        io_lib.write_json(args.json, result)
     return result
 
 

@@ -152,8 +152,8 @@ class _Slot:
 
     def load(self, qpos, qvel, act, warm, time, overrides):
         """Write one env's whole physics state and its episode's model fields; clear the warnings."""
-        for name, value in overrides.items():
-            _apply_override(self.model, name, value)
+        for value in overrides.values():  # geom_size, the one field `advance` lets through
+            _apply_geom_size(self.model, value)
         d = self.data
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = qpos, qvel, warm, time
         if self.model.na:
@@ -168,12 +168,9 @@ class _Slot:
         return warned or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel)))
 
 
-def _apply_override(model: mujoco.MjModel, name: str, value: np.ndarray) -> None:
-    """Set a per-episode model field; for box geoms keep the bounding sphere and box consistent."""
-    if name not in SUPPORTED_OVERRIDES:
-        raise NotImplementedError(
-            f"the mujoco engine cannot set the model field {name!r} per episode; supported: {SUPPORTED_OVERRIDES}"
-        )
+def _apply_geom_size(model: mujoco.MjModel, value: np.ndarray) -> None:
+    """Set an episode's geom sizes (SUPPORTED_OVERRIDES, checked when `advance` is traced); for box
+    geoms keep the bounding sphere and box consistent."""
     model.geom_size[:] = value
     box = model.geom_type == mujoco.mjtGeom.mjGEOM_BOX
     model.geom_rbound[box] = np.linalg.norm(value[box], axis=-1)
@@ -324,6 +321,12 @@ class MujocoPhysics:
             pad_contact=jax.ShapeDtypeStruct((2, s["ngeom"]), jnp.bool_),
         )
         names = tuple(sorted(overrides))
+        unsupported = [k for k in names if k not in SUPPORTED_OVERRIDES]
+        if unsupported:  # at trace time, before any step runs on the host
+            raise ValueError(
+                f"the mujoco engine cannot set the model field(s) {unsupported} per episode; "
+                f"supported: {SUPPORTED_OVERRIDES}; use --physics=mjx for this task"
+            )
         values = tuple(overrides[k].astype(jnp.float32) for k in names)
         host = lambda *a: self._host_step(names, *a)  # noqa: E731
         return jax.pure_callback(host, result, *args, *values, vmap_method="broadcast_all")
