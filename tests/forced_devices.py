@@ -20,7 +20,9 @@ def run_with_cpu_devices(script: str, devices: int, *args: str, timeout: float =
     """The JSON object `tests/<script>` prints last, run with `devices` CPU devices."""
     # the repo root on the path too, so the subprocess imports this checkout (installed or not)
     path = os.pathsep.join(p for p in (str(HERE.parent), os.environ.get("PYTHONPATH", "")) if p)
-    flags = f"--xla_force_host_platform_device_count={devices}"
+    # the suite's own flags (tests/conftest.py: the compile level) stay; any device count is replaced
+    kept = [f for f in os.environ.get("XLA_FLAGS", "").split() if "device_count" not in f]
+    flags = " ".join([*kept, f"--xla_force_host_platform_device_count={devices}"])
     env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu", PYTHONPATH=path)
     proc = subprocess.run(
         [sys.executable, str(HERE / script), *args],

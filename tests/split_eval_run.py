@@ -36,11 +36,12 @@ def evaluate(cfg, env, policy, per_agent: bool) -> dict:
         episodes = episodes_lib.family_episodes(0, "reporting", EPISODES)
     reports = []
     loop_lib.set_evaluation_listener(lambda chunk, ended, part: reports.append((chunk, ended, part)))
-    out = jax.device_get(programs.evaluate(states, hp, policy.params, episodes))
-    base = jax.device_get(programs.evaluate_base(states, hp, policy.params, episodes))
+    results = {"agents": programs.evaluate(states, hp, policy.params, episodes)}
+    if not per_agent:  # the base policy's split is the same code path: checked once, on shared episodes
+        results["base"] = programs.evaluate_base(states, hp, policy.params, episodes)
     loop_lib.set_evaluation_listener(None)
-    as_list = lambda d: {k: np.asarray(v).tolist() for k, v in d.items()}  # noqa: E731
-    return {"agents": as_list(out), "base": as_list(base), "parts": sorted({r[2] for r in reports})}
+    out = {name: {k: np.asarray(v).tolist() for k, v in jax.device_get(r).items()} for name, r in results.items()}
+    return {**out, "parts": sorted({r[2] for r in reports})}
 
 
 def main() -> None:

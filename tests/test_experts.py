@@ -14,7 +14,13 @@ from dlsrl_jax import data
 from envs import experts
 
 
-@pytest.fixture(scope="module", params=envs.ENV_NAMES)
+# Square's MJX episodes cost about 4 minutes of the 2-core CI machine (compile and 4 episodes at
+# full optimisation): they run with -m slow; the default run checks Square's clean expert on the
+# mujoco engine with MJX's success predicate (tests/test_mujoco_engine.py).
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param(n, marks=pytest.mark.slow) if n == "square_mjx" else n for n in envs.ENV_NAMES],
+)
 def clean_demos(request):
     name = request.param
     return name, data.collect(name, episodes=4, quality="clean", seed=2024, chunk=2, progress=False)

@@ -2,8 +2,9 @@
 
 The split is checked in a subprocess with three forced CPU devices (the count is fixed when JAX
 starts): on the toy task every episode's success and length are the same split or not, for
-shared and per-agent episodes, with padding (7 episodes over 3 devices), and every part
-reports its progress.
+shared and per-agent episodes (the frozen base policy's evaluation on the shared ones), with
+padding (7 episodes over 3 devices), and every part reports its progress. The child keeps the
+suite's compile level (tests/conftest.py).
 """
 
 from __future__ import annotations
@@ -49,7 +50,8 @@ def split_run() -> dict:
 def test_split_evaluation_equals_one_batch_on_the_toy_task(split_run, episodes):
     assert split_run["devices"] == 3
     one, split = split_run[f"{episodes}_1"], split_run[f"{episodes}_3"]
-    for policy in ("agents", "base"):
+    assert ("base" in one) == (episodes == "shared")  # the base policy's split: on shared episodes
+    for policy in ("agents", "base")[: 2 if episodes == "shared" else 1]:
         assert len(one[policy]["success"]) == 2 and len(one[policy]["success"][0]) == 7  # 2 agents x 7
         assert one[policy] == split[policy], (episodes, policy)
     assert one["parts"] == [0] and split["parts"] == [0, 1, 2]
