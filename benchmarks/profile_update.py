@@ -120,19 +120,18 @@ def part_programs(cfg, policy, env, programs, hp, state):
     from dlsrl_jax.algos import common
     from dlsrl_jax.algos.dlsrl import injection as injection_lib
     from dlsrl_jax.algos.dlsrl import latents as latents_lib
-    from dlsrl_jax.algos.dlsrl import losses as losses_lib
-    from dlsrl_jax.algos.dlsrl import spec as spec_lib
+    from dlsrl_jax.algos.dlsrl import networks as networks_lib
     from dlsrl_jax.algos.dlsrl import update as update_lib
 
     algo = programs.algorithm
-    spec = spec_lib.spec_from_config(cfg, policy)
+    spec = networks_lib.spec_from_config(cfg, policy)
     gen = policy.params
     key = jax.random.PRNGKey(3)
     batch = replay_lib.sample_rows(state.buffer, key, cfg.batch_size)
     params, opt = state.params, state.opt
     lat = latents_lib.actor_latents(spec, params.actor, hp, batch["obs"], key)
     scale = hp.lambda_inj  # the configured injection scale (the parts are timed, not scheduled)
-    lat_hat, adapter_in = losses_lib.distillation_latents(spec, params, hp, scale, batch["obs"], key)
+    lat_hat, adapter_in = update_lib.distillation_latents(spec, params, hp, scale, batch["obs"], key)
     a_hat = injection_lib.generate_actions(spec, policy, gen, params.mapper, scale, batch["obs"], lat_hat, None)
     target = jnp.zeros((cfg.batch_size,))
     inject = injection_lib.inject_mask_from(cfg, policy)
@@ -156,12 +155,12 @@ def part_programs(cfg, policy, env, programs, hp, state):
         return injection_lib.generate_actions(spec, policy, gen, params.mapper, scale, batch["obs"], lat, inject)
 
     def critic(params, opt):
-        loss, g = jax.value_and_grad(lambda p: losses_lib.critic_loss(spec, p, batch, target))(params.q_act)
+        loss, g = jax.value_and_grad(lambda p: update_lib.critic_loss(spec, p, batch, target))(params.q_act)
         return common.adam_step(params.q_act, g, opt.q_act, hp.critic_lr)
 
     def latent_critic(params, opt):
         (loss, _), g = jax.value_and_grad(
-            lambda p: losses_lib.distillation_loss_from(
+            lambda p: update_lib.distillation_loss_from(
                 spec, p, params.q_act, batch["obs"], lat_hat, adapter_in, a_hat
             ),
             has_aux=True,
@@ -170,7 +169,7 @@ def part_programs(cfg, policy, env, programs, hp, state):
 
     def actor(params, opt):
         (loss, _), g = jax.value_and_grad(
-            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale, batch["obs"], key),
+            lambda am: update_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale, batch["obs"], key),
             has_aux=True,
         )((params.actor, params.mapper))
         return common.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr)

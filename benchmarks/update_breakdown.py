@@ -62,13 +62,12 @@ def part_programs(spec, policy, hp, params, opt, gen_params, batch, key):
     from dlsrl_jax.algos import common
     from dlsrl_jax.algos.dlsrl import injection as injection_lib
     from dlsrl_jax.algos.dlsrl import latents as latents_lib
-    from dlsrl_jax.algos.dlsrl import losses as losses_lib
     from dlsrl_jax.algos.dlsrl import networks as networks_lib
     from dlsrl_jax.algos.dlsrl import update as update_lib
 
     lat_next = latents_lib.actor_latents(spec, params.actor, hp, batch["next_obs"], key)
     scale = hp.lambda_inj  # the configured injection scale (the parts are timed, not scheduled)
-    lat_hat, f_hat = losses_lib.distillation_latents(spec, params, hp, scale, batch["obs"], key)
+    lat_hat, f_hat = update_lib.distillation_latents(spec, params, hp, scale, batch["obs"], key)
     a_hat = injection_lib.generate_actions(spec, policy, gen_params, params.mapper, scale, batch["obs"], lat_hat, None)
     target = jnp.zeros((batch["obs"].shape[0],))
 
@@ -81,19 +80,19 @@ def part_programs(spec, policy, hp, params, opt, gen_params, batch, key):
         )
 
     def td_step(params, opt, batch):
-        loss, g = jax.value_and_grad(lambda p: losses_lib.critic_loss(spec, p, batch, target))(params.q_act)
+        loss, g = jax.value_and_grad(lambda p: update_lib.critic_loss(spec, p, batch, target))(params.q_act)
         return common.adam_step(params.q_act, g, opt.q_act, hp.critic_lr), loss
 
     def distill(params, opt, batch):
         (loss, _), g = jax.value_and_grad(
-            lambda p: losses_lib.distillation_loss_from(spec, p, params.q_act, batch["obs"], lat_hat, f_hat, a_hat),
+            lambda p: update_lib.distillation_loss_from(spec, p, params.q_act, batch["obs"], lat_hat, f_hat, a_hat),
             has_aux=True,
         )(params.q_lat)
         return common.adam_step(params.q_lat, g, opt.q_lat, hp.critic_lr), loss
 
     def actor(params, opt, batch, key):
         (loss, _), g = jax.value_and_grad(
-            lambda am: losses_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale, batch["obs"], key),
+            lambda am: update_lib.actor_loss(spec, am, params.q_lat, params.log_alpha, hp, scale, batch["obs"], key),
             has_aux=True,
         )((params.actor, params.mapper))
         return common.adam_step((params.actor, params.mapper), g, opt.actor, hp.actor_lr), loss
@@ -126,7 +125,6 @@ def main():
     from dlsrl_jax import generator
     from dlsrl_jax.algos import hparams as hparams_lib
     from dlsrl_jax.algos.dlsrl import networks as networks_lib
-    from dlsrl_jax.algos.dlsrl import spec as spec_lib
 
     cfg = config_lib.resolve(
         args.env, args.preset, algo=args.algo, batch_size=args.batch_size, hidden_width=args.hidden_width
@@ -137,7 +135,7 @@ def main():
         if args.random_policy
         else generator.load(cfg.env, cfg.generator)
     )
-    spec = spec_lib.spec_from_config(cfg, policy)
+    spec = networks_lib.spec_from_config(cfg, policy)
     hp = hparams_lib.hparams_from_dict(cfg.float_hparams())
     key = jax.random.PRNGKey(1)
     params, opt = networks_lib.init_agent(spec, key, hp)

@@ -41,7 +41,7 @@ episode, every step pays its own success reward, and the time limit is terminal;
 with "success" the first success ends it (terminal) and the time limit is a
 truncation that bootstraps. The learner discounts a chunk by gamma once
 (`discount_mode="chunk"`, the default, DSRL) or by gamma^k ("step";
-algos/dlsrl/losses.py). Evaluation episodes always end at the first success.
+algos/dlsrl/update.py). Evaluation episodes always end at the first success.
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ from configs.train import TrainConfig
 from dlsrl_jax import driver, replay
 from dlsrl_jax.algos.dlsrl.injection import adapter_features, generate_actions, injection_delta
 from dlsrl_jax.algos.dlsrl.latents import Latents, ScaledTanhNormal, actor_latents
-from dlsrl_jax.algos.dlsrl.losses import (
+from dlsrl_jax.algos.dlsrl.networks import init_agent, q_act_values, q_lat_values, spec_from_config
+from dlsrl_jax.algos.dlsrl.update import (
+    METRIC_NAMES,
     actor_loss,
     alpha_loss,
     critic_loss,
@@ -24,10 +26,8 @@ from dlsrl_jax.algos.dlsrl.losses import (
     regulariser_target,
     td_target,
     td_target_from,
+    update_step,
 )
-from dlsrl_jax.algos.dlsrl.networks import init_agent, q_act_values, q_lat_values
-from dlsrl_jax.algos.dlsrl.spec import spec_from_config
-from dlsrl_jax.algos.dlsrl.update import METRIC_NAMES, update_step
 from dlsrl_jax.algos.hparams import hparams_from_dict
 
 B = 5

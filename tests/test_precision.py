@@ -19,9 +19,8 @@ from configs import train as config_lib
 from configs.train import TrainConfig
 from dlsrl_jax import driver, precision
 from dlsrl_jax.algos.dlsrl.injection import adapter_features
-from dlsrl_jax.algos.dlsrl.losses import critic_loss
-from dlsrl_jax.algos.dlsrl.networks import init_agent, q_act_values, q_lat_values
-from dlsrl_jax.algos.dlsrl.spec import AgentSpec, spec_from_config
+from dlsrl_jax.algos.dlsrl.networks import AgentSpec, init_agent, q_act_values, q_lat_values, spec_from_config
+from dlsrl_jax.algos.dlsrl.update import critic_loss
 from dlsrl_jax.algos.hparams import hparams_from_dict
 from dlsrl_jax.generator import GeneratorConfig, init_policy
 from dlsrl_jax.generator.transformer import TransformerConfig

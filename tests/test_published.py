@@ -18,18 +18,28 @@ from dlsrl_jax import driver, obs_range
 from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos.dlsrl import family as dlsrl_family
 from dlsrl_jax.algos.dlsrl import injection as adapter_lib
-from dlsrl_jax.algos.dlsrl import spec as spec_lib
 from dlsrl_jax.algos.dlsrl.injection import generate_actions, injection_delta, latent_adapter_input
 from dlsrl_jax.algos.dlsrl.latents import Latents, actor_latents, prior_latents
-from dlsrl_jax.algos.dlsrl.losses import distillation_latents, distillation_loss_from, td_target_from
-from dlsrl_jax.algos.dlsrl.networks import init_agent, latent_adapter_dim, q_act_values, q_lat_values
-from dlsrl_jax.algos.dlsrl.spec import spec_from_config
-from dlsrl_jax.algos.dlsrl.update import distill_step, distillation_steps
+from dlsrl_jax.algos.dlsrl.networks import (
+    AdapterSpec,
+    init_agent,
+    latent_adapter_dim,
+    q_act_values,
+    q_lat_values,
+    spec_from_config,
+)
+from dlsrl_jax.algos.dlsrl.update import (
+    distill_step,
+    distillation_latents,
+    distillation_loss_from,
+    distillation_steps,
+    td_target_from,
+)
 from dlsrl_jax.algos.hparams import hparams_from_dict
 
 B = 6
 OBS = 6
-SPEC = spec_lib.AdapterSpec(warmup=100, ramp=400)
+SPEC = AdapterSpec(warmup=100, ramp=400)
 
 
 @pytest.fixture(scope="module")
@@ -49,15 +59,15 @@ def _hp(**kw):
 def test_schedule_is_off_during_warmup_then_ramps_linearly():
     values = adapter_lib.schedule(SPEC, jnp.asarray([0, 99, 100, 300, 500, 10_000]))
     np.testing.assert_allclose(np.asarray(values), [0.0, 0.0, 0.0, 0.5, 1.0, 1.0])
-    no_ramp = spec_lib.AdapterSpec(warmup=10, ramp=0)
+    no_ramp = AdapterSpec(warmup=10, ramp=0)
     np.testing.assert_array_equal(np.asarray(adapter_lib.schedule(no_ramp, jnp.asarray([9, 10]))), [0.0, 1.0])
 
 
 def test_schedule_counts_online_transitions_from_the_first_update_or_every_one_from_the_start():
     iterations = jnp.asarray([0, 2, 3, 4, 10])  # 3 initial-rollout iterations of 4 envs
-    first_update = spec_lib.AdapterSpec(schedule_origin="first_update")
-    start = spec_lib.AdapterSpec(schedule_origin="start")
-    assert spec_lib.AdapterSpec().schedule_origin == "first_update"
+    first_update = AdapterSpec(schedule_origin="first_update")
+    start = AdapterSpec(schedule_origin="start")
+    assert AdapterSpec().schedule_origin == "first_update"
     got = adapter_lib.schedule_transitions(first_update, iterations, 4, 3)
     np.testing.assert_array_equal(np.asarray(got), [0, 0, 0, 4, 28])
     np.testing.assert_array_equal(
@@ -66,7 +76,7 @@ def test_schedule_counts_online_transitions_from_the_first_update_or_every_one_f
     with pytest.raises(
         ValueError, match="schedule_origin='bogus' is not allowed; allowed: \\['first_update', 'start'\\]"
     ):
-        spec_lib.AdapterSpec(schedule_origin="bogus")
+        AdapterSpec(schedule_origin="bogus")
 
 
 def _schedule(env, preset="cpu", **overrides):
@@ -100,7 +110,7 @@ def test_start_scales_by_the_runs_initial_rollouts_as_before():
 
 
 def test_gate_formula_and_the_published_values():
-    gate = adapter_lib.gate(spec_lib.AdapterSpec(), jnp.asarray([[-1.0], [0.0], [1.0]]))
+    gate = adapter_lib.gate(AdapterSpec(), jnp.asarray([[-1.0], [0.0], [1.0]]))
     np.testing.assert_allclose(np.asarray(gate)[:, 0], 0.2 / (1 + np.exp(-np.asarray([-7.5, -2.5, 2.5]))), rtol=1e-6)
     assert 0.0150 < float(gate[1, 0]) < 0.0153  # a gate code of 0: 0.015
     assert float(gate[0, 0]) < 1.2e-4  # the initial rollouts' -1: about 1e-4
@@ -173,7 +183,7 @@ def test_warmup_and_initial_rollouts_act_as_the_frozen_policy_bit_for_bit(policy
 
 
 def test_each_penalty_pulls_its_quantity_towards_zero():
-    spec = spec_lib.AdapterSpec()
+    spec = AdapterSpec()
     f = jnp.asarray([[1.0, -2.0]])
     u = jnp.asarray([[0.5, -0.3]])
     g = jnp.asarray([[0.4]])
@@ -182,9 +192,9 @@ def test_each_penalty_pulls_its_quantity_towards_zero():
     assert np.all(np.sign(np.asarray(gu)) == np.sign(np.asarray(u)))
     assert float(gg[0, 0]) > 0  # both the gate's L1 and the code's L2 fall as g falls
     # each coefficient alone: zero coefficient, zero gradient of its quantity
-    no_u = spec_lib.AdapterSpec(control_l2=0.0)
+    no_u = AdapterSpec(control_l2=0.0)
     assert float(jnp.max(jnp.abs(jax.grad(lambda u: adapter_lib.penalties(no_u, f, u, g))(u)))) == 0.0
-    gate_only = spec_lib.AdapterSpec(gate_code_l2=0.0)
+    gate_only = AdapterSpec(gate_code_l2=0.0)
     assert float(jax.grad(lambda g: adapter_lib.penalties(gate_only, f, u, g))(g)[0, 0]) > 0
 
 

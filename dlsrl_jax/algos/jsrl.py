@@ -29,8 +29,7 @@ from configs.train import TrainConfig
 from dlsrl_jax import replay as replay_lib
 from dlsrl_jax.algos import jsrl_curriculum as curriculum_lib
 from dlsrl_jax.algos.dlsrl.latents import actor_latents
-from dlsrl_jax.algos.dlsrl.networks import init_agent
-from dlsrl_jax.algos.dlsrl.spec import AgentSpec, spec_from_config
+from dlsrl_jax.algos.dlsrl.networks import AgentSpec, init_agent, spec_from_config
 from dlsrl_jax.algos.dlsrl.update import METRIC_NAMES, replay_updates
 from dlsrl_jax.algos.hparams import Hparams
 from dlsrl_jax.algos.interface import AlgoInit, Algorithm, base_policy_chunks, empty_replay_row, replay_row

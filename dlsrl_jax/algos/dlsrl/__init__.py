@@ -22,17 +22,17 @@ Algorithm 1, as the modules hold it:
                                                                              injection.py
   line 7      the chunk transitions into the replay buffer                   family.py
   lines 8-14  K = UTD updates: TD of Q_act, distillation of Q_lat (Eq. 9),
-              actor + mapper (Eq. 10), alpha, Polyak targets               update.py, losses.py
+              actor + mapper (Eq. 10), alpha, Polyak targets               update.py
 Modules, by idea:
-  spec.py      AgentSpec and AdapterSpec (static: algorithm, shapes, widths, the published
-               adapter's settings) from a run's config
-  networks.py  actor, mapper, critic ensembles; AgentParams, AgentOptStates, init_agent
+  networks.py  AgentSpec and AdapterSpec (static: algorithm, shapes, widths, the published
+               adapter's settings) from a run's config; actor, mapper, critic ensembles;
+               AgentParams, AgentOptStates, init_agent
   latents.py   ScaledTanhNormal, Latents, actor_latents (Eq. 4), prior_latents, the gate code
   injection.py f = A(u) (Eq. 5), delta for both adapters (Eq. 8; the published gate, schedule,
                penalties), the injection scale now, a = G(o, z, delta) (Eq. 6)
-  losses.py    TD target and critic loss, distillation (Eq. 9), actor (Eq. 10), alpha
-  update.py    update_step (Algorithm 1, lines 8-14) and replay_updates, K of them from the
-               replay buffer (JSRL's SAC agent runs them too)
+  update.py    the losses (TD target and critic loss, distillation (Eq. 9), actor (Eq. 10),
+               alpha), update_step (Algorithm 1, lines 8-14) and replay_updates, K of them
+               from the replay buffer (JSRL's SAC agent runs them too)
   family.py    make: the family as an interface.Algorithm (collection, evaluation, diagnostics)
 The float hyperparameters (Hparams) are algos/hparams.py, the MLP and Adam algos/common.py.
 

@@ -28,8 +28,7 @@ from dlsrl_jax.algos.dlsrl.injection import (
     scheduled_scale,
 )
 from dlsrl_jax.algos.dlsrl.latents import actor_latents, prior_latents
-from dlsrl_jax.algos.dlsrl.networks import init_agent
-from dlsrl_jax.algos.dlsrl.spec import AgentSpec, spec_from_config
+from dlsrl_jax.algos.dlsrl.networks import AgentSpec, init_agent, spec_from_config
 from dlsrl_jax.algos.dlsrl.update import METRIC_NAMES, replay_updates
 from dlsrl_jax.algos.interface import AlgoInit, Algorithm, empty_replay_row, replay_row
 

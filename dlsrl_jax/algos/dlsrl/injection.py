@@ -46,8 +46,7 @@ import jax.numpy as jnp
 
 from configs.train import TrainConfig
 from dlsrl_jax.algos.dlsrl.latents import Latents, concat_latents
-from dlsrl_jax.algos.dlsrl.networks import mapper_net
-from dlsrl_jax.algos.dlsrl.spec import GATE_DIM, AdapterSpec, AgentSpec
+from dlsrl_jax.algos.dlsrl.networks import GATE_DIM, AdapterSpec, AgentSpec, mapper_net
 from dlsrl_jax.algos.hparams import Hparams
 
 # ----------------------------------------------------------------------------

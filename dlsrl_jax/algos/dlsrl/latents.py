@@ -22,8 +22,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from dlsrl_jax.algos.dlsrl.networks import actor_apply
-from dlsrl_jax.algos.dlsrl.spec import GATE_DIM, AgentSpec
+from dlsrl_jax.algos.dlsrl.networks import GATE_DIM, AgentSpec, actor_apply
 from dlsrl_jax.algos.hparams import Hparams
 
 LOG_STD_MAX = 2.0  # the lower clamp is AgentSpec.log_std_min (DSRL: -20)
