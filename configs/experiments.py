@@ -248,7 +248,7 @@ _CPU = Scale(
     overrides=(("steps", 80_000), ("eval_every", 20_000), ("eval_episodes", 100), ("selection_episodes", 50)),
     budget_fractions=(0.25, 0.5, 1.0),
     reference_steps_per_second=(("lift_mjx", 30.0), ("can_mjx", 17.7), ("square_mjx", 10.0)),
-    reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),
+    reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 983.0)),
     cpu_sized=True,
 )
 
@@ -333,8 +333,9 @@ SCALES: dict[str, Scale] = {
             reference_steps_per_second=(("lift_mjx", 40.8), ("can_mjx", 17.7), ("square_mjx", 10.0)),
             # Lift: fig4's base run, 3 agents in 968 s; Can: fig6's base run, 3 agents in about 2,880 s
             # beside another process (file times; its recorded wall time predates the fix that waits
-            # for the evaluation); Square: Can's x 154 / 84, an estimate.
-            reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 1760.0)),
+            # for the evaluation); Square: fig4's base run, 3 agents in 2,950 s with the episodes
+            # split over the CPU's four devices, partly beside the test suite.
+            reference_eval_seconds=(("lift_mjx", 323.0), ("can_mjx", 960.0), ("square_mjx", 983.0)),
             cpu_sized=True,
         ),
         Scale(
