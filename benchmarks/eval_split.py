@@ -69,18 +69,17 @@ def time_layouts(env_name: str, generator_kind: str, n: int, counts: list[int]) 
     for count in counts:
         devices = host_devices.evaluation_devices(count)
         if devices is None:
-            fn, place = jax.jit(evaluate_any), lambda tree: tree
+            fn, place, trim = jax.jit(evaluate_any), lambda tree: tree, lambda out, eps: jax.device_get(out)
         else:
-            split, place, _ = host_devices.split_episodes(evaluate_any, devices)
+            split, place, trim = host_devices.split_episodes(evaluate_any, devices)
             fn = jax.jit(split)
         args = place((np.zeros(()), np.zeros(()), policy.params, np.asarray(True), episodes))
         t = time.perf_counter()
         jax.block_until_ready(fn(*args))
         first = time.perf_counter() - t
         cpu, t = _cpu_seconds(), time.perf_counter()
-        out = jax.device_get(fn(*args))  # padded to a multiple of `count`: the extra are copies
+        out = trim(fn(*args), episodes)  # on the host, a split's padding episodes dropped
         run = time.perf_counter() - t
-        out = {k: np.asarray(v)[:, :n] for k, v in out.items()}
         row = dict(
             devices=count,
             first_s=round(first, 1),

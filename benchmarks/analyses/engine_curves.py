@@ -85,9 +85,8 @@ def compare_engines(mjx: tuple, mujoco: tuple) -> dict:
 
 
 def draw(result: dict, path: str, title: str) -> None:
-    curves = []
+    curves, ev = [], result["evaluations"]
     for engine in ("mjx", "mujoco"):
-        ev = result["evaluations"]
         curves.append(
             dict(
                 label=engine,

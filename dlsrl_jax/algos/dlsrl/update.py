@@ -53,8 +53,6 @@ METRIC_NAMES = (
     "delta_abs",
 )
 
-UpdateFn = Callable[..., tuple[AgentParams, AgentOptStates, dict]]
-
 # ----------------------------------------------------------------------------
 # The losses, one minibatch each: TD target, critic, distillation (Eq. 9), actor (Eq. 10), alpha
 # ----------------------------------------------------------------------------
