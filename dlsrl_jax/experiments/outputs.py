@@ -1,7 +1,7 @@
 """What an experiment writes beside its run folders: summary.json, <name>.md, <name>.png.
 
 Drawn from whatever the run folders hold at the time (a stopped experiment
-gives partial tables, marked "running"), so they can be redrawn at any point.
+gives partial tables, whose unfinished arms are marked so), so they can be redrawn at any point.
 """
 
 from __future__ import annotations

@@ -33,7 +33,7 @@ def _triple_pct(v: list | None, signed: bool = True) -> str:
 
 
 def _seeds(arm: dict) -> str:
-    done = "" if arm["complete"] else ", running"
+    done = "" if arm["complete"] else ", arm unfinished"
     return f"{len(arm['seeds'])} x {arm['episodes']}{done}"
 
 
