@@ -24,13 +24,16 @@ each kept call goes from its caller's module c to the callee's module f:
   return to a room  f != c, entered before: a module already left, not the caller's
   new room          f entered for the first time
 (a call may be a climb and then one of the other three), and `entries` counts, per module,
-the calls that enter it from another (returns and new rooms).
+the calls that enter it from another (returns and new rooms). `returns_by_attribute_read`
+counts the returns whose callee is a property getter (`policy.horizon`): the reader sees an
+attribute, which its name explains, rather than a call to follow.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import importlib
 import inspect
 import json
 import pathlib
@@ -47,6 +50,20 @@ def module_of(filename: str) -> str | None:
     if not filename.startswith(LIBRARY):
         return None
     return str(pathlib.Path(filename).relative_to(ROOT))
+
+
+def is_property(module: str, qualname: str) -> bool:
+    """Whether `qualname` in the library file `module` names a property getter (Class.attr)."""
+    owner, _, attr = qualname.rpartition(".")
+    if not owner or "<" in owner:
+        return False
+    try:
+        obj = importlib.import_module(module.removesuffix(".py").replace("/", "."))
+        for part in owner.split("."):
+            obj = getattr(obj, part)
+        return isinstance(inspect.getattr_static(obj, attr), property)
+    except (AttributeError, ImportError):
+        return False
 
 
 def _library_caller(frame):
@@ -83,6 +100,7 @@ class WalkRecorder:
                 caller=caller.f_code.co_qualname,
                 callee_module=module,
                 callee=code.co_qualname,
+                attribute=is_property(module, code.co_qualname),
             )
         )
 
@@ -99,7 +117,9 @@ def count_moves(calls: list[dict], start: str = START) -> dict:
         if callee == caller:
             counts["stays"] += 1
         else:
-            counts["returns_to_a_room" if callee in visited else "new_rooms"] += 1
+            kind = "returns_to_a_room" if callee in visited else "new_rooms"
+            counts[kind] += 1
+            counts["returns_by_attribute_read"] += kind == "returns_to_a_room" and call.get("attribute", False)
             entries[callee] += 1
             visited.add(callee)
         here = callee
@@ -108,6 +128,7 @@ def count_moves(calls: list[dict], start: str = START) -> dict:
         stays=counts["stays"],
         climbs_back_up=counts["climbs_back_up"],
         returns_to_a_room=counts["returns_to_a_room"],
+        returns_by_attribute_read=counts["returns_by_attribute_read"],
         new_rooms=counts["new_rooms"],
         entries=dict(entries.most_common()),
     )
