@@ -19,15 +19,10 @@ from dlsrl_jax.algos.hparams import stack_hparams
 INTERVALS = 3  # tiny_config: steps=96, eval_every=32, 4 envs x H=4 -> 2 iterations per interval
 
 
-_ENV = ToyReachEnv()
-
-
-def file_env() -> ToyReachEnv:
-    """This file's own env object: its training programs are built here (loop.cached_programs
-    keys on the env's identity), so the compile counts below are this file's, whatever other
-    files ran the toy task's programs before in the same worker; XLA's compile cache still
-    shares identical programs."""
-    return _ENV
+# This file's own env object: loop.cached_programs keys on the env's identity, so the training
+# programs are built here and the compile counts below are this file's, whatever other files ran
+# the toy task's programs before in the same worker (XLA's compile cache still shares them).
+FILE_ENV = ToyReachEnv()
 
 
 def _strip(rows):
@@ -37,7 +32,7 @@ def _strip(rows):
 @pytest.fixture(scope="module")
 def first_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run_a")
-    result = driver.run_training(tiny_config(), file_env(), shared_policy(), out, progress=False)
+    result = driver.run_training(tiny_config(), FILE_ENV, shared_policy(), out, progress=False)
     return out, result
 
 
@@ -114,9 +109,9 @@ def test_no_recompilation_after_the_first_interval(first_run):
 
 def test_same_seed_gives_identical_metrics(first_run, tmp_path):
     out, first = first_run
-    again = driver.run_training(tiny_config(), file_env(), shared_policy(), tmp_path, progress=False)
+    again = driver.run_training(tiny_config(), FILE_ENV, shared_policy(), tmp_path, progress=False)
     assert _strip(again.rows["seed=0"]) == _strip(first.rows["seed=0"])
-    other = driver.run_training(tiny_config(seed=1), file_env(), shared_policy(), tmp_path / "s1", progress=False)
+    other = driver.run_training(tiny_config(seed=1), FILE_ENV, shared_policy(), tmp_path / "s1", progress=False)
     assert _strip(other.rows["seed=1"]) != _strip(first.rows["seed=0"])
 
 
@@ -139,11 +134,9 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
             0, None if f is None else (lambda chunk, n, part: (ended.append((chunk, n)), f(chunk, n, part)))
         ),
     )
-    shown = driver.run_training(tiny_config(), file_env(), shared_policy(), tmp_path, progress=True)
+    shown = driver.run_training(tiny_config(), FILE_ENV, shared_policy(), tmp_path, progress=True)
     assert _strip(shown.rows["seed=0"]) == _strip(first.rows["seed=0"])
-    iterations = (
-        INTERVALS * loop_lib.cached_programs(tiny_config(), file_env(), shared_policy()).iterations_per_interval
-    )
+    iterations = INTERVALS * loop_lib.cached_programs(tiny_config(), FILE_ENV, shared_policy()).iterations_per_interval
     assert sorted(set(ticks)) == list(range(1, iterations + 1))  # 2 iterations per interval: a tick each
     # every evaluation's bar (the base policy's, then each interval's): its episodes end one chunk
     # step after another, from the first chunk on, until all have
@@ -164,30 +157,28 @@ def test_progress_ticks_move_the_bar_and_change_no_number(first_run, tmp_path, c
 def test_resume_continues_exactly(first_run, tmp_path):
     _, first = first_run
     cfg = tiny_config()
-    part = driver.run_training(cfg, file_env(), shared_policy(), tmp_path, progress=False, stop_after_intervals=1)
+    part = driver.run_training(cfg, FILE_ENV, shared_policy(), tmp_path, progress=False, stop_after_intervals=1)
     assert len(part.rows["seed=0"]) == 2
     with pytest.raises(FileExistsError):
-        driver.run_training(cfg, file_env(), shared_policy(), tmp_path, progress=False)
+        driver.run_training(cfg, FILE_ENV, shared_policy(), tmp_path, progress=False)
     resumed = driver.run_training(
-        dataclasses.replace(cfg, resume=True), file_env(), shared_policy(), tmp_path, progress=False
+        dataclasses.replace(cfg, resume=True), FILE_ENV, shared_policy(), tmp_path, progress=False
     )
     assert _strip(resumed.rows["seed=0"]) == _strip(first.rows["seed=0"])
     assert _strip(io_lib.read_metrics(tmp_path / "metrics.jsonl")) == _strip(first.rows["seed=0"])
     with pytest.raises(ValueError, match="other settings"):
         driver.run_training(
-            dataclasses.replace(cfg, resume=True, utd=3), file_env(), shared_policy(), tmp_path, progress=False
+            dataclasses.replace(cfg, resume=True, utd=3), FILE_ENV, shared_policy(), tmp_path, progress=False
         )
     # a checkpoint whose metrics are gone is refused, not continued into a run missing its first rows
     (tmp_path / "metrics.jsonl").unlink()
     with pytest.raises(driver.run_folder.RunFolderError, match="earlier evaluations are lost"):
-        driver.run_training(
-            dataclasses.replace(cfg, resume=True), file_env(), shared_policy(), tmp_path, progress=False
-        )
+        driver.run_training(dataclasses.replace(cfg, resume=True), FILE_ENV, shared_policy(), tmp_path, progress=False)
 
 
 def test_state_counters_and_buffer(first_run):
     cfg = tiny_config()
-    programs = loop_lib.cached_programs(cfg, file_env(), shared_policy())
+    programs = loop_lib.cached_programs(cfg, FILE_ENV, shared_policy())
     hp = stack_hparams([cfg.float_hparams()])
     states = programs.init(loop_lib.agent_keys([0]), hp)
     assert programs.train_interval._cache_size() == 1  # the cached program of first_run is reused
@@ -205,7 +196,7 @@ def test_state_counters_and_buffer(first_run):
 
 def test_nonfinite_losses_are_detected(first_run):
     cfg = tiny_config()
-    programs = loop_lib.cached_programs(cfg, file_env(), shared_policy())
+    programs = loop_lib.cached_programs(cfg, FILE_ENV, shared_policy())
     hp = stack_hparams([cfg.float_hparams()])
     states = programs.init(loop_lib.agent_keys([0]), hp)
     states, _ = programs.train_interval(states, hp, shared_policy().params)  # random rollouts only
@@ -237,7 +228,7 @@ def test_learns_on_the_toy_task(tmp_path, algo):
         init_alpha=0.1,
         checkpoints=False,
     )
-    rows = driver.run_training(cfg, file_env(), shared_policy(), tmp_path, progress=False).rows["seed=0"]
+    rows = driver.run_training(cfg, FILE_ENV, shared_policy(), tmp_path, progress=False).rows["seed=0"]
     base, final = rows[0]["success_rate"], max(r["success_rate"] for r in rows[-2:])
     assert final >= base + 0.2, [r["success_rate"] for r in rows]
 

@@ -39,9 +39,12 @@ def side(folders: list[str]) -> tuple[list[int], np.ndarray, np.ndarray, float]:
         folder = pathlib.Path(f)
         if not folder.is_dir():
             raise SystemExit(f"{folder} is not a run folder")
-        one_seed = not any(folder.glob("seed=*"))  # a one-seed run: its seed is in its config
-        for seed, rows in load_seeds(folder).items():
-            seed = int(io_lib.read_json(folder / "config.json")["config"]["seed"]) if one_seed else seed
+        seeds_rows = load_seeds(folder)
+        if not any(folder.glob("seed=*")):  # a one-seed run: its seed is in its config
+            seeds_rows = {
+                int(io_lib.read_json(folder / "config.json")["config"]["seed"]): rows for rows in seeds_rows.values()
+            }
+        for seed, rows in seeds_rows.items():
             if seed in by_seed:
                 raise SystemExit(f"seed {seed} appears twice on one side ({folder})")
             by_seed[seed] = [r for r in rows if "reporting_success" in r]

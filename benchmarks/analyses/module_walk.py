@@ -100,7 +100,6 @@ class WalkRecorder:
                 caller=caller.f_code.co_qualname,
                 callee_module=module,
                 callee=code.co_qualname,
-                attribute=is_property(module, code.co_qualname),
             )
         )
 
@@ -135,7 +134,8 @@ def count_moves(calls: list[dict], start: str = START) -> dict:
 
 
 def tiny_training(algo: str, out: pathlib.Path) -> list[dict]:
-    """run_training of the toy task at tiny_config(algo=...), under the recorder; returns its calls."""
+    """run_training of the toy task at tiny_config(algo=...), under the recorder; returns its calls,
+    each marked whether its callee is a property getter."""
     sys.path.insert(0, str(ROOT / "tests"))
     sys.path.insert(0, str(ROOT))
     from test_loop_toyenv import shared_env, shared_policy, tiny_config
@@ -149,6 +149,8 @@ def tiny_training(algo: str, out: pathlib.Path) -> list[dict]:
         driver.run_training(cfg, env, policy, out, progress=False)
     finally:
         sys.setprofile(None)
+    for call in recorder.calls:  # classified after the run, outside the profile hook
+        call["attribute"] = is_property(call["callee_module"], call["callee"])
     return recorder.calls
 
 
