@@ -460,6 +460,44 @@ def test_experiment_end_to_end_on_the_toy_task(tiny_scale, tmp_path, capsys):
     assert json.loads((out / "experiment.json").read_text())["methods"] == ["base", "dlsrl"]
 
 
+def _manifest(experiment="fig4", methods=("base",), seeds=3, argv=("fig4",), eval_seed=0) -> dict:
+    runs = [
+        {"label": f"lift_mjx {m} seed {s}", "dir": f"lift_mjx/{m}/seeds={s}-{s}"} for m in methods for s in range(seeds)
+    ]
+    return {
+        "experiment": experiment,
+        "scale": "cpu",
+        "eval_seed": eval_seed,
+        "envs": ["lift_mjx"],
+        "methods": list(methods),
+        "methods_not_available": [],
+        "seeds": seeds,
+        "commands": [list(argv)],
+        "runs": runs,
+    }
+
+
+def test_a_later_command_adds_its_runs_and_command_to_the_plan():
+    """experiment.json records every command that wrote into the folder: a method added by a
+    second command joins the first's runs, instead of replacing the record of them."""
+    first = _manifest(methods=("base", "dsrl"), argv=("fig4", "--methods=base,dsrl"))
+    second = _manifest(methods=("dlsrl",), seeds=4, argv=("fig4", "--methods=dlsrl", "--seeds=4"))
+    merged = cli.merged_manifest(first, second)
+    assert merged["methods"] == ["base", "dsrl", "dlsrl"] and merged["seeds"] == 4
+    assert len(merged["runs"]) == 3 + 3 + 4 and merged["commands"] == first["commands"] + second["commands"]
+    assert cli.merged_manifest(merged, second) == merged  # the same command again changes nothing
+    # a record written before commands were kept (one "argv") keeps that command first
+    legacy = {k: v for k, v in first.items() if k != "commands"} | {"argv": ["fig4", "--methods=base,dsrl"]}
+    assert cli.merged_manifest(legacy, second)["commands"] == first["commands"] + second["commands"]
+
+
+@pytest.mark.parametrize("change", [{"experiment": "fig7"}, {"eval_seed": 1}])
+def test_a_plan_of_another_experiment_or_eval_seed_replaces_the_record(change):
+    """Runs of another experiment or on other reporting episodes are not one table: the new plan wins."""
+    new = _manifest(methods=("dlsrl",)) | change
+    assert cli.merged_manifest(_manifest(methods=("base",)), new) == new
+
+
 def test_a_time_limit_stops_at_an_evaluation_and_the_same_command_continues(tiny_scale, tmp_path, capsys):
     """--time-limit: the run in progress stops after the interval that passes the limit (its first
     always runs), stays resumable and is not marked done, no later run starts; the same command

@@ -12,9 +12,9 @@
 Giving the same command again continues a stopped experiment: finished runs
 are skipped, a run stopped mid-way resumes from its last checkpoint. Writes
 under --out (default results/<name>-<scale>): one train.py run folder per
-task, method and seed group, experiment.json (the plan), summary.json (every
-number, per seed too), <name>.md (tables) and <name>.png (the figure). A
-.gitignore there keeps the checkpoints out of git.
+task, method and seed group, experiment.json (the plan of every command that
+wrote there), summary.json (every number, per seed too), <name>.md (tables) and
+<name>.png (the figure). A .gitignore there keeps the checkpoints out of git.
 """
 
 from __future__ import annotations
@@ -199,43 +199,61 @@ def make_plan(setup: Setup) -> list[plan_lib.PlannedRun]:
 
 
 def write_manifest(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str]) -> None:
-    """experiment.json (what this command asked for) and a .gitignore that keeps checkpoints out.
+    """experiment.json (the plan of every command that wrote here) and a .gitignore that keeps checkpoints out.
 
-    A command whose runs are all in the experiment.json already there (a second
-    command beside the first on part of its tasks or methods) leaves it as it is.
+    A second command on the same experiment, scale and reporting episodes (beside
+    the first on part of its tasks or methods, or adding a method later) adds its
+    runs and its command line to the plan instead of replacing it.
     """
     path = setup.out / "experiment.json"
-    if not _planned_already(path, setup, plan):
-        _write_plan(setup, plan, argv, path)
+    held = io_lib.read_json(path) if path.exists() else None
+    io_lib.write_json(path, merged_manifest(held, _manifest(setup, plan, argv)))
     (setup.out / ".gitignore").write_text("checkpoints/\n*.lock\n")  # lock: see experiments/lock.py
 
 
-def _planned_already(path: pathlib.Path, setup: Setup, plan: list[plan_lib.PlannedRun]) -> bool:
-    if not path.exists():
-        return False
-    held = io_lib.read_json(path)
-    same = (held.get("experiment"), held.get("scale")) == (setup.experiment.name, setup.scale.name)
-    return same and {r.label for r in plan} <= {r["label"] for r in held.get("runs", [])}
+def merged_manifest(held: dict | None, new: dict) -> dict:
+    """`new` with `held`'s runs, tasks, methods, seeds and commands kept, where both plan one experiment.
+
+    A held plan of another experiment, scale or eval seed is replaced. Runs are
+    keyed by label (the new command's entry wins); lists keep their first order.
+    """
+    identity = ("experiment", "scale", "eval_seed")
+    if held is None or any(held.get(k) != new[k] for k in identity):
+        return new
+    runs = {r["label"]: r for r in held.get("runs", [])} | {r["label"]: r for r in new["runs"]}
+    methods = _union(held.get("methods", []), new["methods"])
+    return {
+        **new,
+        "envs": _union(held.get("envs", []), new["envs"]),
+        "methods": methods,
+        "methods_not_available": [
+            m for m in _union(held.get("methods_not_available", []), new["methods_not_available"]) if m not in methods
+        ],
+        "seeds": max(held.get("seeds", 0), new["seeds"]),  # seeds 0..N-1 of the widest command
+        "commands": _union(held.get("commands", [held["argv"]] if "argv" in held else []), new["commands"]),
+        "runs": list(runs.values()),
+    }
 
 
-def _write_plan(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str], path: pathlib.Path) -> None:
-    io_lib.write_json(
-        path,
-        {
-            "experiment": setup.experiment.name,
-            "scale": setup.scale.name,
-            "envs": list(setup.envs),
-            "methods": setup.methods,
-            "methods_not_available": setup.skipped_methods,
-            "seeds": setup.seeds,
-            "eval_seed": setup.eval_seed,
-            "agents_per_program": setup.agents_per_program,
-            "argv": argv,
-            "runs": [
-                {"label": r.label, "dir": str(r.directory), "agents": r.num_agents, "env_steps": r.work} for r in plan
-            ],
-        },
-    )
+def _union(first: list, second: list) -> list:
+    return first + [x for x in second if x not in first]
+
+
+def _manifest(setup: Setup, plan: list[plan_lib.PlannedRun], argv: list[str]) -> dict:
+    return {
+        "experiment": setup.experiment.name,
+        "scale": setup.scale.name,
+        "envs": list(setup.envs),
+        "methods": setup.methods,
+        "methods_not_available": setup.skipped_methods,
+        "seeds": setup.seeds,
+        "eval_seed": setup.eval_seed,
+        "agents_per_program": setup.agents_per_program,
+        "commands": [list(argv)],
+        "runs": [
+            {"label": r.label, "dir": str(r.directory), "agents": r.num_agents, "env_steps": r.work} for r in plan
+        ],
+    }
 
 
 def describe(setup: Setup, plan: list[plan_lib.PlannedRun]) -> str:
